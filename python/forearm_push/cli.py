@@ -1,0 +1,59 @@
+"""The ``forearm-push`` command line."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from forearm_push.registration import SORT_V0
+
+
+def demo(seed: int, n_objects: int | None, config: str | None) -> int:
+    """Run one episode with random valid actions and print each step."""
+    overrides = {} if n_objects is None else {"n_objects": [n_objects, n_objects]}
+    env = gym.make(SORT_V0, config=config, **overrides)
+    _, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    table = Table(title=f"random valid actions, seed {seed}, {len(env.unwrapped.positions)} objects")
+    for column in ("step", "action", "object", "moved", "duration (s)", "sorted"):
+        table.add_column(column, justify="right")
+    done, step = False, 0
+    while not done:
+        mask = env.unwrapped.action_masks()
+        action = int(rng.choice(np.flatnonzero(mask)))
+        _, _, terminated, truncated, info = env.step(action)
+        step += 1
+        table.add_row(
+            str(step),
+            info["action_kind"],
+            str(info["action_object"]),
+            str(info["objects_moved"]),
+            f"{info['duration']:.2f}",
+            f"{info['sorted']}/{len(env.unwrapped.positions)}",
+        )
+        done = terminated or truncated
+    console = Console()
+    console.print(table)
+    outcome = info["termination"] or "truncated"
+    console.print(f"{outcome}: completion time {info['elapsed']:.2f} s in {step} steps")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``forearm-push`` and ``python -m forearm_push``."""
+    parser = argparse.ArgumentParser(prog="forearm-push", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_demo = sub.add_parser("demo", help="one episode of random valid actions, step by step")
+    p_demo.add_argument("--seed", type=int, default=0)
+    p_demo.add_argument("--n-objects", type=int, default=None)
+    p_demo.add_argument("--config", default=None, help="TOML file of keys that differ")
+    args = parser.parse_args(argv)
+    if args.command == "demo":
+        return demo(args.seed, args.n_objects, args.config)
+    parser.error(f"unknown command {args.command}")
+    return 2

@@ -1,0 +1,43 @@
+"""Loading a validated configuration from the default, a TOML file, a dict and overrides."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+from forearm_push._core import Config
+
+ConfigLike = Config | str | os.PathLike[str] | Mapping[str, Any] | None
+
+
+def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
+    """Build a :class:`Config`.
+
+    ``config`` is ``None`` (the paper's setup, embedded), a path to a TOML file holding the
+    keys that differ, a mapping of sections (``{"scene": {"n_objects": [3, 5]}}``) or of
+    ``"section.key"`` entries, or a ``Config``. ``overrides`` apply last; a bare key
+    (``velocity_scaling=0.3``) names the one section that has it. Unknown keys, NaN and
+    out-of-range values raise :class:`forearm_push.ConfigError` naming the key; a missing
+    file raises ``FileNotFoundError``.
+    """
+    path: str | None = None
+    entries: list[tuple[str, Any]] = []
+    if isinstance(config, Config):
+        entries.extend(tomllib.loads(config.to_toml()).items())
+    elif isinstance(config, str | os.PathLike):
+        path = os.fspath(config)
+    elif isinstance(config, Mapping):
+        entries.extend(config.items())
+    elif config is not None:
+        raise TypeError(
+            f"config must be a path, a mapping or a Config, not {type(config).__name__}"
+        )
+    entries.extend(overrides.items())
+    return Config(path, entries)
+
+
+def config_dict(config: Config) -> dict[str, Any]:
+    """Every key of ``config`` as nested dicts."""
+    return tomllib.loads(config.to_toml())

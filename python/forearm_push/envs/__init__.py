@@ -1,0 +1,5 @@
+"""Gymnasium environments."""
+
+from forearm_push.envs.sort import ForearmPushSortEnv
+
+__all__ = ["ForearmPushSortEnv"]

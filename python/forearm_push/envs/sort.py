@@ -1,0 +1,248 @@
+"""The sorting task as a Gymnasium environment."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from forearm_push._core import SceneError, SortCore, TaskState
+from forearm_push.config import ConfigLike, config_dict, load_config
+
+ObsType = NDArray[np.float32]
+
+
+class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
+    """
+    ## Description
+
+    A UR5 sorts red and blue cylinders into two circular goal regions, the task of Cosgun et
+    al., "Embracing Contact: Pushing Multiple Objects with Robot's Forearm" (arXiv 1906.06866).
+    Each step is one high-level action on one object: *pick* it and place it at a random free
+    point of its goal region, or *push* it: sweep the forearm along a straight line toward the
+    centre of its goal, moving it and whatever is in the way (rapier2d rigid-body physics with
+    Coulomb table friction). The cost of an action is how long the arm takes to execute it,
+    from a kinematic model of the UR5 (analytic IK from its URDF, time-optimal trapezoidal
+    joint moves, fixed-speed Cartesian segments, gripper times). The paper's one-step greedy
+    planner is ``forearm_push.policies.GreedyPolicy``.
+
+    ## Action Space
+
+    ``Discrete(2 N)`` with N = ``scene.max_objects`` slots (default 10):
+
+    | Action      | Meaning                                                       |
+    |-------------|---------------------------------------------------------------|
+    | a < N       | pick(a): pick object a and place it in its goal region        |
+    | N <= a < 2N | push(a - N): sweep the forearm through object a - N to its goal |
+
+    An action is valid when its slot holds an object that is not yet sorted and the arm can
+    execute it (IK at every waypoint, a free place point, a collision-free sweep start);
+    ``action_masks()`` returns the valid set as a boolean array (True = valid), the form
+    sb3-contrib's MaskablePPO reads.
+
+    ## Observation Space
+
+    ``Box(4 N + 6,)`` of float32: for each slot i, then each goal g (row 0 red, row 1 blue):
+
+    | Num        | Observation                | Min                 | Max                 |
+    |------------|----------------------------|---------------------|---------------------|
+    | 4 i        | x of object i (m)          | table x min - 0.5   | table x max + 0.5   |
+    | 4 i + 1    | y of object i (m)          | table y min - 0.5   | table y max + 0.5   |
+    | 4 i + 2    | 1 if object i is red       | 0                   | 1                   |
+    | 4 i + 3    | 1 if object i is blue      | 0                   | 1                   |
+    | 4 N + 3 g  | x of goal g (m)            | as above            | as above            |
+    | 4 N + 3 g + 1 | y of goal g (m)         | as above            | as above            |
+    | 4 N + 3 g + 2 | radius of goal g (m)    | 0                   | ``scene.goal_radius`` |
+
+    Empty slots are all zeros. Coordinates are in the robot base frame (z up, the arm reaches
+    the workspace along -x); positions beyond the bounds (only objects fallen off the table)
+    are clipped to them.
+
+    ## Rewards
+
+    Minus the action's duration in seconds, so the undiscounted return is minus the task
+    completion time, the paper's metric. A masked action costs ``task.invalid_action_penalty``
+    seconds (default 2). Optional terms, off by default: ``task.progress_weight`` times the
+    decrease of the heuristic (sum of object-to-goal-centre distances, m), and
+    ``task.success_bonus`` on success.
+
+    ## Starting State
+
+    ``reset`` draws the object count uniformly from ``scene.n_objects`` (default [3, 10]), half
+    red and half blue (odd counts: the extra one either colour), object centres uniformly in
+    the workspace rectangle (x in [-0.55, -0.25], y in [-0.30, 0.30]) at least 2 r apart and
+    none inside its own goal, and the two goal centres in the same rectangle at least 0.30 m
+    apart. ``reset(options={"scene": {"positions": (n, 2), "colors": (n,), "goals": (2, 2)}})``
+    starts from exactly that table instead (colours 0 red, 1 blue; validated).
+
+    ## Episode End
+
+    1. Termination: every object is inside its goal region (``info["is_success"]``).
+    2. Termination: an object left the table (``info["termination"] == "fallen"``).
+    3. Termination: objects remain unsorted but no action is valid (``"stuck"``).
+    4. Truncation: ``task.max_steps`` steps (default 40).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import forearm_push  # registers the ids
+
+    env = gym.make("forearm_push/Sort-v0", config="my.toml", n_objects=[3, 6])
+    ```
+
+    | Parameter   | Type                    | Default | Description                              |
+    |-------------|-------------------------|---------|------------------------------------------|
+    | config      | path, dict, Config, None | None   | keys that differ from configs/paper.toml |
+    | render_mode | None                    | None    | no render modes yet                      |
+    | **overrides | any                     |         | ``key`` or ``section.key`` = value       |
+
+    ``info`` holds ``duration``, ``elapsed``, ``action_kind``, ``action_object``,
+    ``action_valid``, ``objects_moved`` (and the indices ``moved``), ``sorted``,
+    ``is_success``, ``termination`` and, for an invalid action, ``invalid_reason``.
+
+    On the unwrapped env: ``predict(action)`` (the outcome without changing anything),
+    ``get_state()`` / ``set_state(state)`` (the whole state, generator included), and the
+    table as ``positions``, ``colors``, ``goals``.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 4}  # noqa: RUF012
+
+    def __init__(
+        self,
+        config: ConfigLike = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
+        self.config = load_config(config, **overrides)
+        self._core = SortCore(self.config)
+        cfg = config_dict(self.config)
+        self.slots: int = self._core.slots
+        self.action_space = spaces.Discrete(2 * self.slots)
+        low, high = self._core.obs_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._goal_radius = float(cfg["scene"]["goal_radius"])
+        self._started = False
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
+        super().reset(seed=seed)
+        core_seed = int(self.np_random.integers(0, 2**63))
+        scene = (options or {}).get("scene")
+        if scene is None:
+            self._core.reset(core_seed)
+        else:
+            self._core.reset_to(*_scene_arrays(scene), core_seed)
+        self._started = True
+        return self._core.obs(), self._info()
+
+    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        reward, terminated, truncated, info = self._core.step(self._action_index(action))
+        del info["positions"]
+        return self._core.obs(), reward, terminated, truncated, info
+
+    def action_masks(self) -> NDArray[np.bool_]:
+        """Boolean mask over the 2 N actions, True where the action is valid now."""
+        return self._core.action_masks()
+
+    def predict(self, action: Any) -> dict[str, Any]:
+        """What ``action`` would do (``positions`` after it, ``duration``, ``action_valid``,
+        ``moved``), without changing the environment."""
+        return self._core.predict(self._action_index(action))
+
+    def get_state(self) -> TaskState:
+        """A snapshot of the whole state (table, generator, counters) for ``set_state``."""
+        return self._core.get_state()
+
+    def set_state(self, state: TaskState) -> None:
+        """Restore a snapshot taken by ``get_state``."""
+        if not isinstance(state, TaskState):
+            raise TypeError(f"state must come from get_state(), not {type(state).__name__}")
+        self._core.set_state(state)
+
+    @property
+    def positions(self) -> NDArray[np.float64]:
+        """Object centres, shape (n, 2), m."""
+        return self._core.positions
+
+    @property
+    def colors(self) -> NDArray[np.int64]:
+        """Object colours, shape (n,): 0 red, 1 blue."""
+        return self._core.colors
+
+    @property
+    def goals(self) -> NDArray[np.float64]:
+        """Goal centres, shape (2, 2): row 0 red, row 1 blue."""
+        return self._core.goals
+
+    @property
+    def goal_radius(self) -> float:
+        """Radius of both goal regions, m."""
+        return self._goal_radius
+
+    def _action_index(self, action: Any) -> int:
+        a = np.asarray(action)
+        if a.shape != () or not np.issubdtype(a.dtype, np.integer):
+            if a.shape == () and np.issubdtype(a.dtype, np.floating) and float(a).is_integer():
+                a = a.astype(np.int64)
+            else:
+                raise ValueError(f"action must be an integer in [0, {2 * self.slots}), got {action!r}")
+        index = int(a)
+        if not 0 <= index < 2 * self.slots:
+            raise ValueError(f"action {index} is outside the action space [0, {2 * self.slots})")
+        return index
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "elapsed": self._core.elapsed,
+            "sorted": self._core.sorted,
+            "is_success": self._core.termination == "success",
+            "termination": self._core.termination,
+        }
+
+
+def _scene_arrays(
+    scene: dict[str, Any],
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    missing = {"positions", "colors", "goals"} - set(scene)
+    if missing:
+        raise SceneError(f"scene is missing {sorted(missing)}")
+    unknown = set(scene) - {"positions", "colors", "goals"}
+    if unknown:
+        raise SceneError(f"scene has unknown keys {sorted(unknown)}")
+    try:
+        positions = np.asarray(scene["positions"], dtype=np.float64)
+        goals = np.asarray(scene["goals"], dtype=np.float64)
+        colors_raw = np.asarray(scene["colors"])
+    except (TypeError, ValueError) as e:
+        raise SceneError(f"scene arrays must be numeric: {e}") from None
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise SceneError(f"scene positions must have shape (n, 2), got {positions.shape}")
+    if goals.shape != (2, 2):
+        raise SceneError(f"scene goals must have shape (2, 2), got {goals.shape}")
+    if colors_raw.shape != (positions.shape[0],):
+        raise SceneError(
+            f"scene colors must have shape ({positions.shape[0]},), got {colors_raw.shape}"
+        )
+    if colors_raw.size and not np.all(np.isin(colors_raw, [0, 1])):
+        raise SceneError(f"scene colors must be 0 (red) or 1 (blue), got {colors_raw.tolist()}")
+    return (
+        np.ascontiguousarray(positions),
+        colors_raw.astype(np.int64),
+        np.ascontiguousarray(goals),
+    )

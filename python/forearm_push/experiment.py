@@ -1,0 +1,313 @@
+"""The paper's experiment: task completion time of each method over object counts.
+
+Every method runs on the same scenes (scene k of count n comes from seed ``seed + 1000 n + k``),
+the episodes spread over worker processes. Output: a table on the terminal, ``results.csv``,
+``results.json`` and ``completion_time.png`` (in the style of the paper's Fig. 3).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tomllib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from tqdm import tqdm
+
+from forearm_push.config import load_config
+from forearm_push.policies import (
+    GreedyPolicy,
+    LookaheadPolicy,
+    PickPlacePolicy,
+    PlannerPolicy,
+    RandomPolicy,
+    TimeAwareGreedyPolicy,
+)
+from forearm_push.registration import SORT_V0
+
+BASELINE = "pick_place"
+METHODS = ("pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead")
+EXPERIMENT_KEYS = {
+    "n_min", "n_max", "scenes", "seed", "methods", "lookahead_depth", "lookahead_beam",
+    "workers", "out", "config",
+}  # fmt: skip
+
+
+@dataclass
+class Settings:
+    """What to run; every field is a key of ``configs/experiments/*.toml``."""
+
+    n_min: int = 3
+    n_max: int = 10
+    scenes: int = 10
+    seed: int = 0
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    lookahead_depth: int = 2
+    lookahead_beam: int = 3
+    workers: int = 0
+    out: str = "results/experiment"
+    config: str | None = None
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str]) -> Settings:
+        """Settings from a TOML file; unknown keys and bad values raise ``ValueError``."""
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+        unknown = set(data) - EXPERIMENT_KEYS
+        if unknown:
+            raise ValueError(f"{path}: unknown experiment keys {sorted(unknown)}")
+        settings = cls(**data)
+        settings.validate()
+        return settings
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad field."""
+        if not 1 <= self.n_min <= self.n_max:
+            raise ValueError(f"n_min = {self.n_min}, n_max = {self.n_max}: need 1 <= n_min <= n_max")
+        if self.scenes < 1:
+            raise ValueError(f"scenes = {self.scenes}: need at least 1")
+        bad = [m for m in self.methods if m not in METHODS and m != "random"]
+        if bad:
+            raise ValueError(f"unknown methods {bad}: choose from {[*METHODS, 'random']}")
+        if self.lookahead_depth < 1 or self.lookahead_beam < 1:
+            raise ValueError("lookahead_depth and lookahead_beam must be at least 1")
+
+
+@dataclass
+class Episode:
+    """One method on one scene."""
+
+    method: str
+    n: int
+    scene: int
+    time: float
+    success: bool
+    picks: int
+    pushes: int
+    invalid: int
+    steps: int
+
+
+def make_policy(method: str, settings: Settings) -> PlannerPolicy:
+    """The policy a method name stands for."""
+    config = settings.config
+    if method == "pick_place":
+        return PickPlacePolicy(config, seed=settings.seed, order="random")
+    if method == "pick_place_greedy":
+        return PickPlacePolicy(config, seed=settings.seed, order="greedy")
+    if method == "greedy":
+        return GreedyPolicy(config, seed=settings.seed)
+    if method == "time_aware_greedy":
+        return TimeAwareGreedyPolicy(config, seed=settings.seed)
+    if method == "lookahead":
+        return LookaheadPolicy(
+            settings.lookahead_depth, settings.lookahead_beam, config, seed=settings.seed
+        )
+    if method == "random":
+        return RandomPolicy(config, seed=settings.seed)
+    raise ValueError(f"unknown method {method!r}")
+
+
+def scene_seed(settings: Settings, n: int, k: int) -> int:
+    """The seed of scene k with n objects: the same for every method."""
+    return settings.seed + 1000 * n + k
+
+
+def run_episode(
+    policy: PlannerPolicy, method: str, n: int, k: int, settings: Settings
+) -> Episode:
+    """Run one episode of ``policy`` on scene (n, k)."""
+    env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
+    obs, info = env.reset(seed=scene_seed(settings, n, k))
+    picks = pushes = invalid = steps = 0
+    done = False
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(int(action))
+        steps += 1
+        if not info["action_valid"]:
+            invalid += 1
+        elif info["action_kind"] == "pick":
+            picks += 1
+        else:
+            pushes += 1
+        done = terminated or truncated
+    env.close()
+    return Episode(
+        method, n, k, float(info["elapsed"]), bool(info["is_success"]),
+        picks, pushes, invalid, steps,
+    )  # fmt: skip
+
+
+def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
+    policy = make_policy(method, settings)
+    return [run_episode(policy, method, n, k, settings) for k in ks]
+
+
+def run(settings: Settings, progress: bool = True) -> list[Episode]:
+    """Every method on every scene, spread over worker processes."""
+    settings.validate()
+    load_config(settings.config)  # fail before starting workers
+    counts = range(settings.n_min, settings.n_max + 1)
+    jobs = [(m, n, [k]) for n in counts for k in range(settings.scenes) for m in settings.methods]
+    workers = settings.workers or os.cpu_count() or 1
+    episodes: list[Episode] = []
+    bar = tqdm(total=len(jobs), desc="episodes", disable=not progress)
+    if workers == 1:
+        for job in jobs:
+            episodes.extend(_run_batch(*job, settings))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_batch, *job, settings) for job in jobs]
+            for future in as_completed(futures):
+                episodes.extend(future.result())
+                bar.update()
+    bar.close()
+    episodes.sort(key=lambda e: (settings.methods.index(e.method), e.n, e.scene))
+    return episodes
+
+
+def mean_ci(values: np.ndarray, seed: int = 0, resamples: int = 2000) -> tuple[float, float, float]:
+    """Mean and a 95 % bootstrap percentile interval."""
+    if len(values) == 1:
+        v = float(values[0])
+        return v, v, v
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, size=(resamples, len(values)), replace=True).mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(values.mean()), float(lo), float(hi)
+
+
+def summarise(episodes: list[Episode], methods: list[str]) -> list[dict[str, Any]]:
+    """Per method and object count: mean time with its CI, success rate, picks, pushes, and
+    the reduction against pick&place on the same scenes."""
+    rows = []
+    counts = sorted({e.n for e in episodes})
+    base = {n: np.mean([e.time for e in episodes if e.method == BASELINE and e.n == n])
+            for n in counts} if BASELINE in methods else {}  # fmt: skip
+    for method in methods:
+        for n in counts:
+            eps = [e for e in episodes if e.method == method and e.n == n]
+            times = np.array([e.time for e in eps])
+            mean, lo, hi = mean_ci(times)
+            rows.append({
+                "method": method, "n": n, "scenes": len(eps),
+                "time_mean": mean, "time_ci_low": lo, "time_ci_high": hi,
+                "success_rate": float(np.mean([e.success for e in eps])),
+                "picks_mean": float(np.mean([e.picks for e in eps])),
+                "pushes_mean": float(np.mean([e.pushes for e in eps])),
+                "invalid_mean": float(np.mean([e.invalid for e in eps])),
+                "reduction_vs_pick_place": float(1 - mean / base[n]) if n in base else None,
+            })  # fmt: skip
+    return rows
+
+
+def average_reduction(rows: list[dict[str, Any]], method: str) -> float | None:
+    """The method's reduction against pick&place, averaged over object counts."""
+    values = [r["reduction_vs_pick_place"] for r in rows if r["method"] == method]
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console) -> None:
+    """The results on the terminal: mean completion time [95 % CI] per method and count."""
+    counts = sorted({r["n"] for r in rows})
+    table = Table(title="task completion time (s), mean [95% CI]; reduction vs pick&place")
+    table.add_column("method")
+    for n in counts:
+        table.add_column(f"n={n}", justify="right")
+    table.add_column("avg reduction", justify="right")
+    table.add_column("success", justify="right")
+    for method in methods:
+        cells = []
+        mine = [r for r in rows if r["method"] == method]
+        for n in counts:
+            r = next(r for r in mine if r["n"] == n)
+            red = r["reduction_vs_pick_place"]
+            red_s = "" if red is None or method == BASELINE else f" ({100 * red:+.0f}%)"
+            cells.append(f"{r['time_mean']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}]{red_s}")
+        avg = average_reduction(rows, method)
+        success = np.mean([r["success_rate"] for r in mine])
+        table.add_row(
+            method, *cells,
+            "" if avg is None or method == BASELINE else f"{100 * avg:.1f}%",
+            f"{100 * success:.0f}%",
+        )  # fmt: skip
+    console.print(table)
+
+
+def plot(rows: list[dict[str, Any]], methods: list[str], path: Path) -> None:
+    """Completion time against object count, one line per method with its CI band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    for method in methods:
+        mine = sorted((r for r in rows if r["method"] == method), key=lambda r: r["n"])
+        ns = [r["n"] for r in mine]
+        ax.plot(ns, [r["time_mean"] for r in mine], marker="o", label=method)
+        ax.fill_between(
+            ns, [r["time_ci_low"] for r in mine], [r["time_ci_high"] for r in mine], alpha=0.2
+        )
+    ax.set_xlabel("number of objects")
+    ax.set_ylabel("task completion time (s)")
+    ax.set_title("Sorting task: completion time vs object count")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_outputs(
+    episodes: list[Episode], rows: list[dict[str, Any]], settings: Settings
+) -> dict[str, Path]:
+    """Write ``episodes.csv``, ``results.csv``, ``results.json`` and the plot."""
+    out = Path(settings.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "episodes": out / "episodes.csv",
+        "csv": out / "results.csv",
+        "json": out / "results.json",
+        "png": out / "completion_time.png",
+    }
+    with open(paths["episodes"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(asdict(episodes[0])))
+        writer.writeheader()
+        writer.writerows(asdict(e) for e in episodes)
+    with open(paths["csv"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = {
+        "settings": asdict(settings),
+        "average_reduction_vs_pick_place": {
+            m: average_reduction(rows, m) for m in settings.methods if m != BASELINE
+        },
+        "rows": rows,
+    }
+    paths["json"].write_text(json.dumps(summary, indent=2))
+    plot(rows, settings.methods, paths["png"])
+    return paths
+
+
+def main(settings: Settings, progress: bool = True) -> dict[str, Path]:
+    """Run, print, write."""
+    console = Console()
+    episodes = run(settings, progress)
+    rows = summarise(episodes, settings.methods)
+    print_table(rows, settings.methods, console)
+    paths = write_outputs(episodes, rows, settings)
+    console.print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return paths

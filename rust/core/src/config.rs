@@ -1,0 +1,545 @@
+//! The TOML configuration: every number of the model, validated by name.
+//!
+//! `configs/paper.toml` is the default and is embedded here, so a config file only needs the
+//! keys it changes: user tables are merged over the default before parsing.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The default config, `configs/paper.toml`.
+pub const PAPER_TOML: &str = include_str!("../../../configs/paper.toml");
+
+/// Why a config was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The config file does not exist.
+    #[error("config file not found: {0}")]
+    FileNotFound(PathBuf),
+    /// The config file could not be read.
+    #[error("cannot read config file {path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        message: String,
+    },
+    /// Not valid TOML, or a key unknown or of the wrong type (the message names it).
+    #[error("invalid config: {0}")]
+    Parse(String),
+    /// An override names no key of any section.
+    #[error("unknown config key `{0}`")]
+    UnknownKey(String),
+    /// An override's bare key exists in several sections.
+    #[error("ambiguous config key `{key}`: write it as one of {candidates}")]
+    AmbiguousKey {
+        /// The key as given.
+        key: String,
+        /// The qualified spellings it could mean.
+        candidates: String,
+    },
+    /// A value is NaN or infinite.
+    #[error("config key `{0}` is not finite")]
+    NotFinite(String),
+    /// A value is outside its allowed range.
+    #[error("config key `{key}` = {value} is out of range: {rule}")]
+    OutOfRange {
+        /// The key, `section.name`.
+        key: String,
+        /// The value as given.
+        value: String,
+        /// What it must satisfy.
+        rule: String,
+    },
+}
+
+/// `[robot]`: which arm, and its base as a table obstacle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Path to a URDF; empty for the embedded UR5.
+    pub urdf: String,
+    /// Radius of the robot base obstacle at the origin (m).
+    pub base_radius: f64,
+}
+
+/// `[timing]`: the arm's motion limits and the durations of each motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Scales the joint velocity and acceleration limits, in (0, 1].
+    pub velocity_scaling: f64,
+    /// Joint velocity limit before scaling (rad/s).
+    pub max_joint_velocity: f64,
+    /// Joint acceleration limit before scaling (rad/s^2).
+    pub max_joint_acceleration: f64,
+    /// Tool speed along Cartesian segments (m/s).
+    pub cartesian_speed: f64,
+    /// Approach height above the grasp or sweep height (m).
+    pub approach_height: f64,
+    /// Tool height when grasping and placing (m).
+    pub grasp_height: f64,
+    /// Tool height during a sweep (m).
+    pub push_height: f64,
+    /// Gripper closing time (s).
+    pub gripper_close: f64,
+    /// Gripper opening time (s).
+    pub gripper_open: f64,
+    /// Home tool position (x, y, z), tool pointing down (m).
+    pub home: [f64; 3],
+    /// IK samples along the sweep, ends included.
+    pub sweep_samples: usize,
+    /// IK samples along each vertical approach or retract segment, ends included.
+    pub approach_samples: usize,
+    /// Largest joint change between consecutive segment samples before the segment is
+    /// declared discontinuous (rad).
+    pub max_joint_step: f64,
+}
+
+/// `[scene]`: the table, its objects and goals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneConfig {
+    /// Object count per episode, uniform in `[min, max]`.
+    pub n_objects: [usize; 2],
+    /// Object slots in observations and actions.
+    pub max_objects: usize,
+    /// Object radius (m).
+    pub object_radius: f64,
+    /// Object mass (kg).
+    pub object_mass: f64,
+    /// Sampling range of object and goal centres in x (m).
+    pub workspace_x: [f64; 2],
+    /// Sampling range of object and goal centres in y (m).
+    pub workspace_y: [f64; 2],
+    /// Goal region radius (m).
+    pub goal_radius: f64,
+    /// Minimum distance between the two goal centres (m).
+    pub goal_min_separation: f64,
+    /// Table extent in x: an object centre outside has fallen (m).
+    pub table_x: [f64; 2],
+    /// Table extent in y (m).
+    pub table_y: [f64; 2],
+}
+
+/// `[pick]`: placement sampling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PickConfig {
+    /// Clearance added to 2 r around a place point (m).
+    pub padding: f64,
+    /// Random place points tried before giving up.
+    pub placement_attempts: usize,
+}
+
+/// `[push]`: the forearm sweep's geometry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PushConfig {
+    /// Pusher extent across the push direction (m).
+    pub pusher_length: f64,
+    /// Pusher extent along the push direction (m).
+    pub pusher_width: f64,
+    /// Scale of the pusher copy that must be collision-free at the start.
+    pub clearance_scale: f64,
+    /// Back-off step when searching a free start (m).
+    pub backoff_step: f64,
+    /// The sweep stops when the pusher centre is this close to the goal centre (m).
+    pub stop_distance: f64,
+}
+
+/// `[physics]`: the rapier2d world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsConfig {
+    /// Simulation step (s).
+    pub dt: f64,
+    /// Solver iterations per step.
+    pub solver_iterations: usize,
+    /// Contact friction coefficient.
+    pub friction: f64,
+    /// Contact restitution.
+    pub restitution: f64,
+    /// Coulomb friction coefficient between objects and table.
+    pub table_friction: f64,
+    /// Gravity, for the table friction force (m/s^2).
+    pub gravity: f64,
+    /// Settling ends when every speed is below this (m/s).
+    pub settle_speed: f64,
+    /// Longest settling phase (s).
+    pub settle_time: f64,
+}
+
+/// What a masked action does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InvalidAction {
+    /// Change nothing, cost a time penalty.
+    Penalize,
+    /// Fail with an error.
+    Raise,
+}
+
+/// `[task]`: episode and reward.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Steps before truncation.
+    pub max_steps: usize,
+    /// What a masked action does.
+    pub invalid_action: InvalidAction,
+    /// Time cost of a penalised invalid action (s).
+    pub invalid_action_penalty: f64,
+    /// Reward per metre of heuristic decrease (potential-based shaping); 0 turns it off.
+    pub progress_weight: f64,
+    /// Reward added on success.
+    pub success_bonus: f64,
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// `[robot]`
+    pub robot: RobotConfig,
+    /// `[timing]`
+    pub timing: TimingConfig,
+    /// `[scene]`
+    pub scene: SceneConfig,
+    /// `[pick]`
+    pub pick: PickConfig,
+    /// `[push]`
+    pub push: PushConfig,
+    /// `[physics]`
+    pub physics: PhysicsConfig,
+    /// `[task]`
+    pub task: TaskConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::from_table(toml::Table::new()).expect("the embedded paper.toml is valid")
+    }
+}
+
+fn read_table(path: &Path) -> Result<toml::Table, ConfigError> {
+    if !path.exists() {
+        return Err(ConfigError::FileNotFound(path.to_path_buf()));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    text.parse().map_err(|e: toml::de::Error| {
+        ConfigError::Parse(format!("{}: {}", path.display(), e.to_string().trim()))
+    })
+}
+
+fn paper_table() -> toml::Table {
+    PAPER_TOML
+        .parse()
+        .expect("the embedded paper.toml is valid TOML")
+}
+
+/// Merges `over` into `base` key by key, recursing into tables.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+impl Config {
+    /// The config from a TOML text holding only the keys that differ from the default.
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        Config::from_table(table)
+    }
+
+    /// The config from a TOML file (keys that differ from the default).
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        Config::from_table(read_table(path)?)
+    }
+
+    /// The config from an optional TOML file, then entries (as [`Config::qualify_overrides`]
+    /// takes them) applied over it, all over the default.
+    pub fn build(
+        file: Option<&Path>,
+        entries: impl IntoIterator<Item = (String, toml::Value)>,
+    ) -> Result<Config, ConfigError> {
+        let mut table = match file {
+            Some(path) => read_table(path)?,
+            None => toml::Table::new(),
+        };
+        merge(&mut table, Config::qualify_overrides(entries)?);
+        Config::from_table(table)
+    }
+
+    /// The config as TOML text (every key).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a config always serialises")
+    }
+
+    /// The config from a parsed table merged over the default.
+    pub fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
+        let mut base = paper_table();
+        merge(&mut base, table);
+        let config: Config = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Turns flat overrides (`key` or `section.key` to value; a section name to a table)
+    /// into a nested table, resolving bare keys to the one section that has them.
+    pub fn qualify_overrides(
+        overrides: impl IntoIterator<Item = (String, toml::Value)>,
+    ) -> Result<toml::Table, ConfigError> {
+        let paper = paper_table();
+        let mut out = toml::Table::new();
+        for (key, value) in overrides {
+            let (section, name) = match key.split_once('.') {
+                Some((s, n)) => (s.to_string(), Some(n.to_string())),
+                None if paper.contains_key(&key) => (key.clone(), None),
+                None => {
+                    let owners: Vec<&String> = paper
+                        .iter()
+                        .filter(|(_, t)| t.as_table().is_some_and(|t| t.contains_key(&key)))
+                        .map(|(s, _)| s)
+                        .collect();
+                    match owners.as_slice() {
+                        [] => return Err(ConfigError::UnknownKey(key)),
+                        [one] => ((*one).clone(), Some(key.clone())),
+                        many => {
+                            return Err(ConfigError::AmbiguousKey {
+                                candidates: many
+                                    .iter()
+                                    .map(|s| format!("`{s}.{key}`"))
+                                    .collect::<Vec<_>>()
+                                    .join(", "),
+                                key,
+                            })
+                        }
+                    }
+                }
+            };
+            let Some(section_table) = paper.get(&section).and_then(|t| t.as_table()) else {
+                return Err(ConfigError::UnknownKey(key));
+            };
+            let entry = out
+                .entry(section.clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let toml::Value::Table(target) = entry else {
+                unreachable!("sections are tables")
+            };
+            match name {
+                Some(name) => {
+                    if !section_table.contains_key(&name) {
+                        return Err(ConfigError::UnknownKey(format!("{section}.{name}")));
+                    }
+                    target.insert(name, value);
+                }
+                None => match value {
+                    toml::Value::Table(t) => merge(target, t),
+                    _ => {
+                        return Err(ConfigError::Parse(format!(
+                            "`{section}` is a section: give it a table"
+                        )))
+                    }
+                },
+            }
+        }
+        Ok(out)
+    }
+
+    /// Checks every value: finite, and within its range. The error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let t = &self.timing;
+        let s = &self.scene;
+        let p = &self.push;
+        let ph = &self.physics;
+        let k = &self.task;
+        let floats: [(&str, f64, Rule); 38] = [
+            ("robot.base_radius", self.robot.base_radius, Rule::NonNegative),
+            ("timing.velocity_scaling", t.velocity_scaling, Rule::Fraction),
+            ("timing.max_joint_velocity", t.max_joint_velocity, Rule::Positive),
+            ("timing.max_joint_acceleration", t.max_joint_acceleration, Rule::Positive),
+            ("timing.cartesian_speed", t.cartesian_speed, Rule::Positive),
+            ("timing.approach_height", t.approach_height, Rule::Positive),
+            ("timing.grasp_height", t.grasp_height, Rule::Positive),
+            ("timing.push_height", t.push_height, Rule::Positive),
+            ("timing.gripper_close", t.gripper_close, Rule::NonNegative),
+            ("timing.gripper_open", t.gripper_open, Rule::NonNegative),
+            ("timing.home[0]", t.home[0], Rule::Any),
+            ("timing.home[1]", t.home[1], Rule::Any),
+            ("timing.home[2]", t.home[2], Rule::Positive),
+            ("timing.max_joint_step", t.max_joint_step, Rule::Positive),
+            ("scene.object_radius", s.object_radius, Rule::Positive),
+            ("scene.object_mass", s.object_mass, Rule::Positive),
+            ("scene.workspace_x[0]", s.workspace_x[0], Rule::Any),
+            ("scene.workspace_x[1]", s.workspace_x[1], Rule::Any),
+            ("scene.workspace_y[0]", s.workspace_y[0], Rule::Any),
+            ("scene.workspace_y[1]", s.workspace_y[1], Rule::Any),
+            ("scene.goal_radius", s.goal_radius, Rule::Positive),
+            ("scene.goal_min_separation", s.goal_min_separation, Rule::NonNegative),
+            ("scene.table_x[0]", s.table_x[0], Rule::Any),
+            ("scene.table_x[1]", s.table_x[1], Rule::Any),
+            ("scene.table_y[0]", s.table_y[0], Rule::Any),
+            ("scene.table_y[1]", s.table_y[1], Rule::Any),
+            ("pick.padding", self.pick.padding, Rule::NonNegative),
+            ("push.pusher_length", p.pusher_length, Rule::Positive),
+            ("push.pusher_width", p.pusher_width, Rule::Positive),
+            ("push.backoff_step", p.backoff_step, Rule::Positive),
+            ("push.stop_distance", p.stop_distance, Rule::NonNegative),
+            ("physics.dt", ph.dt, Rule::Positive),
+            ("physics.friction", ph.friction, Rule::NonNegative),
+            ("physics.restitution", ph.restitution, Rule::Fraction0),
+            ("physics.table_friction", ph.table_friction, Rule::NonNegative),
+            ("physics.gravity", ph.gravity, Rule::NonNegative),
+            ("physics.settle_speed", ph.settle_speed, Rule::Positive),
+            ("physics.settle_time", ph.settle_time, Rule::NonNegative),
+        ];
+        for (key, value, rule) in floats {
+            rule.check(key, value)?;
+        }
+        for (key, value) in [
+            ("push.clearance_scale", p.clearance_scale),
+            ("task.invalid_action_penalty", k.invalid_action_penalty),
+            ("task.progress_weight", k.progress_weight),
+            ("task.success_bonus", k.success_bonus),
+        ] {
+            Rule::NonNegative.check(key, value)?;
+        }
+        if p.clearance_scale < 1.0 {
+            return Err(out_of_range("push.clearance_scale", p.clearance_scale, ">= 1"));
+        }
+        if ph.dt > 0.1 {
+            return Err(out_of_range("physics.dt", ph.dt, "<= 0.1 s"));
+        }
+        for (key, range) in [
+            ("scene.workspace_x", s.workspace_x),
+            ("scene.workspace_y", s.workspace_y),
+            ("scene.table_x", s.table_x),
+            ("scene.table_y", s.table_y),
+        ] {
+            if range[0] >= range[1] {
+                return Err(out_of_range(key, format!("{range:?}"), "[min, max] with min < max"));
+            }
+        }
+        let counts = [
+            ("scene.max_objects", s.max_objects, 1, 64),
+            ("physics.solver_iterations", ph.solver_iterations, 1, 64),
+            ("timing.sweep_samples", t.sweep_samples, 2, 1000),
+            ("timing.approach_samples", t.approach_samples, 2, 1000),
+            ("pick.placement_attempts", self.pick.placement_attempts, 1, 100_000),
+            ("task.max_steps", k.max_steps, 1, 1_000_000),
+        ];
+        for (key, value, lo, hi) in counts {
+            if !(lo..=hi).contains(&value) {
+                return Err(out_of_range(key, value, &format!("in [{lo}, {hi}]")));
+            }
+        }
+        let [lo, hi] = s.n_objects;
+        if lo < 1 || lo > hi || hi > s.max_objects {
+            return Err(out_of_range(
+                "scene.n_objects",
+                format!("{:?}", s.n_objects),
+                &format!("[min, max] with 1 <= min <= max <= scene.max_objects = {}", s.max_objects),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn out_of_range(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigError {
+    ConfigError::OutOfRange {
+        key: key.to_string(),
+        value: value.to_string(),
+        rule: rule.to_string(),
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Rule {
+    Any,
+    Positive,
+    NonNegative,
+    /// In (0, 1].
+    Fraction,
+    /// In [0, 1].
+    Fraction0,
+}
+
+impl Rule {
+    fn check(self, key: &str, v: f64) -> Result<(), ConfigError> {
+        if !v.is_finite() {
+            return Err(ConfigError::NotFinite(key.to_string()));
+        }
+        let (ok, rule) = match self {
+            Rule::Any => (true, ""),
+            Rule::Positive => (v > 0.0, "> 0"),
+            Rule::NonNegative => (v >= 0.0, ">= 0"),
+            Rule::Fraction => (v > 0.0 && v <= 1.0, "in (0, 1]"),
+            Rule::Fraction0 => ((0.0..=1.0).contains(&v), "in [0, 1]"),
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(out_of_range(key, v, rule))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_paper_setup() {
+        let c = Config::default();
+        assert_eq!(c.timing.velocity_scaling, 0.5);
+        assert_eq!(c.scene.n_objects, [3, 10]);
+        assert_eq!(c.push.pusher_length, 0.32);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let err = Config::from_toml_str("[timing]\nvelocity_scalin = 0.3\n").unwrap_err();
+        assert!(err.to_string().contains("velocity_scalin"), "{err}");
+    }
+
+    #[test]
+    fn nan_is_named() {
+        let err = Config::from_toml_str("[physics]\ndt = nan\n").unwrap_err();
+        assert!(matches!(err, ConfigError::NotFinite(ref k) if k == "physics.dt"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_is_named() {
+        let err = Config::from_toml_str("[timing]\nvelocity_scaling = 1.5\n").unwrap_err();
+        assert!(err.to_string().contains("timing.velocity_scaling"), "{err}");
+        let err = Config::from_toml_str("[scene]\nn_objects = [5, 3]\n").unwrap_err();
+        assert!(err.to_string().contains("scene.n_objects"), "{err}");
+    }
+
+    #[test]
+    fn overrides_resolve_bare_and_qualified_keys() {
+        let table = Config::qualify_overrides([
+            ("velocity_scaling".to_string(), toml::Value::Float(0.25)),
+            ("scene.max_objects".to_string(), toml::Value::Integer(12)),
+        ])
+        .unwrap();
+        let c = Config::from_table(table).unwrap();
+        assert_eq!(c.timing.velocity_scaling, 0.25);
+        assert_eq!(c.scene.max_objects, 12);
+        let err = Config::qualify_overrides([("nope".to_string(), toml::Value::Integer(1))])
+            .unwrap_err();
+        assert!(matches!(err, ConfigError::UnknownKey(ref k) if k == "nope"));
+    }
+}

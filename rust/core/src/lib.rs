@@ -1,0 +1,11 @@
+//! Pure-Rust core of `forearm_push`: the UR5 kinematic and timing model, the forearm-push
+//! physics, the sorting task and its planners. Knows nothing of Python.
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod physics;
+pub mod planner;
+pub mod push;
+pub mod robot;
+pub mod scene;
+pub mod task;

@@ -1,0 +1,311 @@
+//! The rapier2d simulation of one forearm push.
+//!
+//! Top-down, zero gravity. The objects are dynamic disks, the robot base a fixed disk at
+//! the origin, and the pusher a kinematic position-based cuboid moved along the planned
+//! sweep ([`crate::push::PushPlan`]) at a constant speed, then held at the sweep's end while
+//! the world settles. Table friction is Coulomb friction applied explicitly each step.
+//!
+//! # Speed
+//!
+//! A body is only put into the world once something can reach it: the pusher comes within
+//! [`ACTIVATION_GAP`] of it, or a body already in the world does (with its possible travel
+//! over the next step added). Until then it stands exactly where it was, which is what the
+//! physics says of an object nothing touches: at rest, and held by static table friction.
+//! Nothing sleeps (a sleeping body the kinematic pusher fails to wake gets thrown), so
+//! what is in the world is simulated every step.
+//!
+//! # Determinism
+//!
+//! Every push starts from a freshly built world (the pipeline's scratch buffers aside),
+//! bodies are inserted in a fixed order, and nothing depends on time or hash order, so the
+//! same inputs give bit-identical outputs, on a reused [`PushSim`] or a new one.
+
+use crate::config::{Config, PushConfig};
+use crate::push::{PushPlan, PusherRect};
+use rapier2d::prelude::*;
+
+/// Gap (m) between the pusher or a moving body and an object outside the world at which
+/// the object is put in: a margin above rapier's contact prediction distance, so the
+/// contact is there, speculatively, before the two can touch.
+pub const ACTIVATION_GAP: f64 = 0.03;
+
+/// Displacement (m) past which an object counts as moved by a push.
+pub const MOVED_THRESHOLD: f64 = 1e-4;
+
+/// Table-friction torque on a spinning disk, as a multiple of `mu m g R`: the integral of
+/// the friction moment over a uniformly loaded disk is `(2/3) mu m g R`.
+const SPIN_FRICTION_ARM: f64 = 2.0 / 3.0;
+
+/// What a simulated push did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushOutcome {
+    /// Physics steps of the sweep.
+    pub sweep_steps: usize,
+    /// Physics steps of the settling phase after the sweep.
+    pub settle_steps: usize,
+    /// Deepest overlap seen between the pusher and any object, after any step (m, exact
+    /// rectangle-disk geometry; 0 if they never overlapped).
+    pub max_penetration: f64,
+    /// Bit `i` is set when object `i` ended more than [`MOVED_THRESHOLD`] from its start.
+    pub moved: u64,
+    /// Whether every speed fell below `physics.settle_speed` within `physics.settle_time`.
+    pub settled: bool,
+}
+
+impl PushOutcome {
+    /// Total physics steps.
+    pub fn steps(&self) -> usize {
+        self.sweep_steps + self.settle_steps
+    }
+
+    /// Whether object `i` moved.
+    pub fn is_moved(&self, i: usize) -> bool {
+        i < 64 && self.moved >> i & 1 == 1
+    }
+
+    /// How many objects moved.
+    pub fn moved_count(&self) -> usize {
+        self.moved.count_ones() as usize
+    }
+}
+
+/// A reusable rapier2d push simulator, built once from the config.
+pub struct PushSim {
+    world: PhysicsWorld,
+    pusher: RigidBodyHandle,
+    /// The rapier body of each object, once it is in the world.
+    handles: Vec<Option<RigidBodyHandle>>,
+    /// Indices of the objects in the world, in insertion order.
+    active: Vec<usize>,
+    push: PushConfig,
+    radius: f64,
+    mass: f64,
+    base_radius: f64,
+    friction: f32,
+    restitution: f32,
+    /// Table-friction deceleration `mu g` (m/s^2).
+    table_decel: f64,
+    /// Table-friction angular deceleration of a disk (rad/s^2).
+    spin_decel: f64,
+    settle_speed: f64,
+    settle_steps: usize,
+}
+
+impl PushSim {
+    /// A simulator for the scene, push and physics settings of `config`.
+    pub fn new(config: &Config) -> Self {
+        let ph = &config.physics;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::ZERO;
+        let params = &mut world.integration_parameters;
+        params.dt = ph.dt as f32;
+        params.num_solver_iterations = ph.solver_iterations;
+        // Recycled contacts keep their points for up to 5 cm of relative motion: far too
+        // stale for 3 cm disks rolling along each other.
+        params.contact_recycling = false;
+        let r = config.scene.object_radius;
+        let mu_g = ph.table_friction * ph.gravity;
+        let dt = ph.dt;
+        let mut sim = PushSim {
+            world,
+            pusher: RigidBodyHandle::invalid(),
+            handles: Vec::new(),
+            active: Vec::new(),
+            push: config.push.clone(),
+            radius: r,
+            mass: config.scene.object_mass,
+            base_radius: config.robot.base_radius,
+            friction: ph.friction as f32,
+            restitution: ph.restitution as f32,
+            table_decel: mu_g,
+            // torque (2/3) mu m g R over inertia m R^2 / 2.
+            spin_decel: SPIN_FRICTION_ARM * mu_g * r / (0.5 * r * r),
+            settle_speed: ph.settle_speed,
+            settle_steps: (ph.settle_time / dt).ceil() as usize,
+        };
+        sim.reset();
+        sim
+    }
+
+    /// Rebuilds the world with only the base and the pusher, keeping the pipeline's
+    /// scratch memory.
+    fn reset(&mut self) {
+        let w = &mut self.world;
+        w.islands = IslandManager::new();
+        w.broad_phase = DefaultBroadPhase::default();
+        w.narrow_phase = NarrowPhase::new();
+        w.bodies = RigidBodySet::new();
+        w.colliders = ColliderSet::new();
+        w.impulse_joints = ImpulseJointSet::new();
+        w.multibody_joints = MultibodyJointSet::new();
+        w.soft_bodies = SoftBodySet::new();
+        w.insert(
+            RigidBodyBuilder::fixed(),
+            ColliderBuilder::ball(self.base_radius as f32)
+                .friction(self.friction)
+                .restitution(self.restitution),
+        );
+        let (pusher, _) = w.insert(
+            RigidBodyBuilder::kinematic_position_based().can_sleep(false),
+            ColliderBuilder::cuboid(
+                (self.push.pusher_width / 2.0) as f32,
+                (self.push.pusher_length / 2.0) as f32,
+            )
+            .friction(self.friction)
+            .restitution(self.restitution),
+        );
+        self.pusher = pusher;
+        self.handles.clear();
+        self.active.clear();
+    }
+
+    /// Simulates the push `plan` of the objects at `positions` (disk centres, m), the pusher
+    /// moving at `speed` (m/s), and writes the final centres to `out` (same order).
+    ///
+    /// # Panics
+    /// If there are more than 64 objects, or `speed` is not positive.
+    pub fn simulate(
+        &mut self,
+        positions: &[[f64; 2]],
+        plan: &PushPlan,
+        speed: f64,
+        out: &mut Vec<[f64; 2]>,
+    ) -> PushOutcome {
+        assert!(positions.len() <= 64, "at most 64 objects");
+        assert!(speed > 0.0, "the pusher speed must be positive");
+        self.reset();
+        self.handles.resize(positions.len(), None);
+        out.clear();
+        out.extend_from_slice(positions);
+
+        let dt = self.world.integration_parameters.dt as f64;
+        let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
+        let pose_at = |c: [f64; 2]| Pose::new(to_vec(c), angle);
+        self.world.bodies[self.pusher].set_position(pose_at(plan.start), true);
+
+        let length = plan.length();
+        let step_length = speed * dt;
+        let sweep_steps = (length / step_length).ceil() as usize;
+        let mut outcome = PushOutcome {
+            sweep_steps,
+            settle_steps: 0,
+            max_penetration: 0.0,
+            moved: 0,
+            settled: false,
+        };
+        for k in 1..=sweep_steps {
+            let s = (k as f64 * step_length).min(length);
+            let centre = plan.centre_at(s);
+            self.activate_near(positions, PusherRect::new(centre, plan.dir, &self.push), step_length);
+            self.world.bodies[self.pusher].set_next_kinematic_position(pose_at(centre));
+            self.step(&mut outcome, PusherRect::new(centre, plan.dir, &self.push));
+        }
+        let end = PusherRect::new(plan.end, plan.dir, &self.push);
+        while self.max_speed() >= self.settle_speed {
+            if outcome.settle_steps == self.settle_steps {
+                break;
+            }
+            self.activate_near(positions, end, 0.0);
+            self.world.bodies[self.pusher].set_next_kinematic_position(pose_at(plan.end));
+            self.step(&mut outcome, end);
+            outcome.settle_steps += 1;
+        }
+        outcome.settled = self.max_speed() < self.settle_speed;
+
+        for &i in &self.active {
+            let handle = self.handles[i].expect("active objects have bodies");
+            let t = self.world.bodies[handle].translation();
+            // An object that never moved keeps its exact f64 centre.
+            if t != to_vec(positions[i]) {
+                out[i] = [t.x as f64, t.y as f64];
+            }
+            let [dx, dy] = [out[i][0] - positions[i][0], out[i][1] - positions[i][1]];
+            if dx.hypot(dy) > MOVED_THRESHOLD {
+                outcome.moved |= 1 << i;
+            }
+        }
+        outcome
+    }
+
+    /// Puts into the world every object the pusher (at its next pose) or a body already in
+    /// the world could reach within the next step.
+    fn activate_near(&mut self, positions: &[[f64; 2]], pusher: PusherRect, pusher_travel: f64) {
+        let dt = self.world.integration_parameters.dt as f64;
+        let r = self.radius;
+        for j in 0..positions.len() {
+            if self.handles[j].is_some() {
+                continue;
+            }
+            let p = positions[j];
+            let mut near = pusher.signed_distance(p) - r < ACTIVATION_GAP + pusher_travel;
+            for &m in &self.active {
+                if near {
+                    break;
+                }
+                let body = &self.world.bodies[self.handles[m].expect("active")];
+                let t = body.translation();
+                let reach = 2.0 * r + ACTIVATION_GAP + 2.0 * body.linvel().length() as f64 * dt;
+                near = (t.x as f64 - p[0]).hypot(t.y as f64 - p[1]) < reach;
+            }
+            if near {
+                let (handle, _) = self.world.insert(
+                    RigidBodyBuilder::dynamic()
+                        .translation(to_vec(p))
+                        .can_sleep(false),
+                    ColliderBuilder::ball(r as f32)
+                        .mass(self.mass as f32)
+                        .friction(self.friction)
+                        .restitution(self.restitution),
+                );
+                self.handles[j] = Some(handle);
+                self.active.push(j);
+            }
+        }
+    }
+
+    /// Applies table friction, steps the world once and records the pusher's overlap.
+    fn step(&mut self, outcome: &mut PushOutcome, pusher: PusherRect) {
+        let dt = self.world.integration_parameters.dt as f64;
+        for &i in &self.active {
+            let body = &mut self.world.bodies[self.handles[i].expect("active")];
+            body.reset_forces(false);
+            body.reset_torques(false);
+            // Coulomb friction opposing the velocity the step starts with, clamped so its
+            // impulse over the step can at most stop the body, never reverse it.
+            let v = body.linvel();
+            let speed = v.length() as f64;
+            if speed > 0.0 {
+                let decel = self.table_decel.min(speed / dt);
+                body.add_force(-v * (self.mass * decel / speed) as f32, false);
+            }
+            let w = body.angvel() as f64;
+            if w != 0.0 {
+                let decel = self.spin_decel.min(w.abs() / dt);
+                let inertia = 0.5 * self.mass * self.radius * self.radius;
+                body.add_torque((-w.signum() * inertia * decel) as f32, false);
+            }
+        }
+        self.world.step();
+        for &i in &self.active {
+            let t = self.world.bodies[self.handles[i].expect("active")].translation();
+            let depth = pusher.disk_penetration([t.x as f64, t.y as f64], self.radius);
+            outcome.max_penetration = outcome.max_penetration.max(depth);
+        }
+    }
+
+    /// Largest speed in the world, counting a disk's spin as its rim speed (m/s).
+    fn max_speed(&self) -> f64 {
+        self.active
+            .iter()
+            .map(|&i| {
+                let body = &self.world.bodies[self.handles[i].expect("active")];
+                let rim = body.angvel().abs() as f64 * self.radius;
+                (body.linvel().length() as f64).max(rim)
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+fn to_vec(p: [f64; 2]) -> Vector {
+    Vector::new(p[0] as f32, p[1] as f32)
+}

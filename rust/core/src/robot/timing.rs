@@ -1,0 +1,424 @@
+//! The timing model: how long each high-level action takes the arm, or why it cannot do it.
+//!
+//! Joint-space moves follow a synchronised time-optimal trapezoidal profile: every joint
+//! starts and stops together, so the move lasts as long as its slowest joint would alone.
+//! Cartesian segments (descend, lift, sweep) run at a fixed tool speed, checked by IK at
+//! evenly spaced samples, with the branch followed from sample to sample.
+
+use super::{Joints, Ur5};
+use crate::config::TimingConfig;
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+/// One motion of an action, in execution order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Joint-space move from home to above the object or the sweep start.
+    ToApproach,
+    /// Vertical Cartesian descent to the grasp or sweep height.
+    Descend,
+    /// Gripper closing.
+    Close,
+    /// Vertical Cartesian lift back to the approach height.
+    Lift,
+    /// Joint-space move from above the object to above the place point.
+    Transfer,
+    /// Gripper opening.
+    Open,
+    /// The Cartesian forearm sweep.
+    Sweep,
+    /// Joint-space move back to the home pose.
+    ToHome,
+}
+
+/// A timed motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// What the arm does.
+    pub motion: Motion,
+    /// How long it takes (s).
+    pub duration: f64,
+}
+
+/// A feasible action's timing: its segments in order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ActionTiming {
+    /// The motions, in execution order.
+    pub segments: Vec<Segment>,
+}
+
+impl ActionTiming {
+    /// The whole action's duration (s).
+    pub fn total(&self) -> f64 {
+        self.segments.iter().map(|s| s.duration).sum()
+    }
+}
+
+/// A waypoint of an action, named in infeasibility reasons.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Waypoint {
+    /// Above the object to pick, or above the sweep start.
+    Approach,
+    /// At the grasp or sweep height.
+    Contact,
+    /// Above the place point.
+    AbovePlace,
+    /// At the place height.
+    Place,
+    /// A sample along the sweep.
+    Sweep,
+}
+
+/// Why an action cannot be executed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Infeasible {
+    /// No IK solution within joint limits at this waypoint.
+    #[error("no IK solution at the {0:?} waypoint")]
+    Unreachable(Waypoint),
+    /// The IK branch changes along a Cartesian segment (a joint would jump).
+    #[error("IK branch flips during the {0:?} motion")]
+    BranchFlip(Motion),
+    /// The sweep has no length, or its direction is undefined.
+    #[error("degenerate sweep (zero length or direction)")]
+    DegenerateSweep,
+}
+
+/// Why the timing model could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TimingError {
+    /// The configured home pose has no elbow-up IK solution.
+    #[error("home pose {0:?} (tool pointing down) is unreachable")]
+    HomeUnreachable([f64; 3]),
+    /// The URDF has no link whose height tells elbow up from elbow down.
+    #[error("the URDF has no `forearm_link` to choose the elbow-up home configuration")]
+    NoElbowLink,
+}
+
+/// The timing model of one robot under one [`TimingConfig`].
+#[derive(Debug, Clone)]
+pub struct Timing {
+    robot: Ur5,
+    cfg: TimingConfig,
+    home: Joints,
+    vmax: [f64; 6],
+    amax: f64,
+}
+
+/// Tool pointing down (tool z = -world z), its x axis along the horizontal angle `yaw`.
+pub fn down_pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    let tool_x = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let tool_z = Vector3::new(0.0, 0.0, -1.0);
+    frame(Vector3::new(x, y, z), tool_x, tool_z)
+}
+
+/// Tool horizontal and aligned with the push direction `d` (tool z = d), tool x down:
+/// the orientation held fixed through a sweep.
+pub fn sweep_pose(x: f64, y: f64, z: f64, d: [f64; 2]) -> Isometry3<f64> {
+    let tool_x = Vector3::new(0.0, 0.0, -1.0);
+    let tool_z = Vector3::new(d[0], d[1], 0.0);
+    frame(Vector3::new(x, y, z), tool_x, tool_z)
+}
+
+fn frame(p: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
+    let y = z.cross(&x);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(Translation3::from(p), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// Time-optimal rest-to-rest duration of one joint moving `dist` rad under `v` and `a`.
+pub fn trapezoid_time(dist: f64, v: f64, a: f64) -> f64 {
+    let dist = dist.abs();
+    if dist * a >= v * v {
+        dist / v + v / a
+    } else {
+        2.0 * (dist / a).sqrt()
+    }
+}
+
+impl Timing {
+    /// Builds the model; the home configuration is the elbow-up IK solution of the
+    /// configured home pose.
+    pub fn new(robot: Ur5, cfg: TimingConfig) -> Result<Timing, TimingError> {
+        let s = cfg.velocity_scaling;
+        let urdf_v = robot.velocity_limits();
+        let vmax = std::array::from_fn(|j| cfg.max_joint_velocity.min(urdf_v[j]) * s);
+        let amax = cfg.max_joint_acceleration * s;
+        let [hx, hy, hz] = cfg.home;
+        let pose = down_pose(hx, hy, hz, hy.atan2(hx));
+        let home = elbow_up(&robot, &robot.ik(&pose))?.ok_or(TimingError::HomeUnreachable(cfg.home))?;
+        Ok(Timing {
+            robot,
+            cfg,
+            home,
+            vmax,
+            amax,
+        })
+    }
+
+    /// The home configuration.
+    pub fn home(&self) -> Joints {
+        self.home
+    }
+
+    /// The robot model.
+    pub fn robot(&self) -> &Ur5 {
+        &self.robot
+    }
+
+    /// The config this model was built from.
+    pub fn config(&self) -> &TimingConfig {
+        &self.cfg
+    }
+
+    /// Duration of a synchronised joint-space move from `a` to `b` (s).
+    pub fn move_time(&self, a: &Joints, b: &Joints) -> f64 {
+        (0..6)
+            .map(|j| trapezoid_time(b[j] - a[j], self.vmax[j], self.amax))
+            .fold(0.0, f64::max)
+    }
+
+    /// Follows a straight Cartesian segment at fixed orientation from configuration `q0`
+    /// (already at the first pose) through `n` evenly spaced samples; returns the final
+    /// configuration and the duration (the tool speed, or slower where a joint's velocity
+    /// limit binds).
+    fn cartesian(
+        &self,
+        q0: Joints,
+        pose_at: impl Fn(f64) -> Isometry3<f64>,
+        length: f64,
+        n: usize,
+        motion: Motion,
+        waypoint: Waypoint,
+    ) -> Result<(Joints, f64), Infeasible> {
+        let mut q = q0;
+        let mut t = 0.0;
+        let step_len = length / (n - 1) as f64;
+        for k in 1..n {
+            let pose = pose_at(k as f64 / (n - 1) as f64);
+            let next = self
+                .robot
+                .ik_nearest(&pose, &q)
+                .ok_or(Infeasible::Unreachable(waypoint))?;
+            let mut joint_time: f64 = 0.0;
+            for j in 0..6 {
+                let dq = (next[j] - q[j]).abs();
+                if dq > self.cfg.max_joint_step {
+                    return Err(Infeasible::BranchFlip(motion));
+                }
+                joint_time = joint_time.max(dq / self.vmax[j]);
+            }
+            t += (step_len / self.cfg.cartesian_speed).max(joint_time);
+            q = next;
+        }
+        Ok((q, t))
+    }
+
+    /// Reaches `pose` from `from` by a joint move, then descends vertically by the approach
+    /// height; returns (configuration above, configuration at contact, move time, descent time).
+    fn approach(
+        &self,
+        from: &Joints,
+        above: Isometry3<f64>,
+        above_wp: Waypoint,
+        contact_wp: Waypoint,
+    ) -> Result<(Joints, Joints, f64, f64), Infeasible> {
+        let q_above = self
+            .robot
+            .ik_nearest(&above, from)
+            .ok_or(Infeasible::Unreachable(above_wp))?;
+        let h = self.cfg.approach_height;
+        let (q_contact, t_descend) = self.cartesian(
+            q_above,
+            |s| {
+                let mut p = above;
+                p.translation.vector.z -= h * s;
+                p
+            },
+            h,
+            self.cfg.approach_samples,
+            Motion::Descend,
+            contact_wp,
+        )?;
+        Ok((q_above, q_contact, self.move_time(from, &q_above), t_descend))
+    }
+
+    /// Timing of pick(object at `p`) and place at `q`, both on the table plane.
+    /// home -> above p -> descend -> close -> lift -> above q -> descend -> open -> lift -> home.
+    pub fn pick(&self, p: [f64; 2], q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
+        let c = &self.cfg;
+        let z_above = c.grasp_height + c.approach_height;
+        let grasp = down_pose(p[0], p[1], z_above, p[1].atan2(p[0]));
+        let (q_above_p, _, t_to, t_down) =
+            self.approach(&self.home, grasp, Waypoint::Approach, Waypoint::Contact)?;
+        let place = down_pose(q[0], q[1], z_above, q[1].atan2(q[0]));
+        let (q_above_q, _, t_transfer, t_down2) =
+            self.approach(&q_above_p, place, Waypoint::AbovePlace, Waypoint::Place)?;
+        // A lift retraces its descent, so it takes the same time.
+        let seg = |motion, duration| Segment { motion, duration };
+        Ok(ActionTiming {
+            segments: vec![
+                seg(Motion::ToApproach, t_to),
+                seg(Motion::Descend, t_down),
+                seg(Motion::Close, c.gripper_close),
+                seg(Motion::Lift, t_down),
+                seg(Motion::Transfer, t_transfer),
+                seg(Motion::Descend, t_down2),
+                seg(Motion::Open, c.gripper_open),
+                seg(Motion::Lift, t_down2),
+                seg(Motion::ToHome, self.move_time(&q_above_q, &self.home)),
+            ],
+        })
+    }
+
+    /// Timing of a forearm sweep of the tool from `s` to `e` on the table plane.
+    /// home -> above s -> descend -> sweep -> lift -> home.
+    pub fn push(&self, s: [f64; 2], e: [f64; 2]) -> Result<ActionTiming, Infeasible> {
+        let c = &self.cfg;
+        let (dx, dy) = (e[0] - s[0], e[1] - s[1]);
+        let length = dx.hypot(dy);
+        if !(length > 1e-9) {
+            return Err(Infeasible::DegenerateSweep);
+        }
+        let d = [dx / length, dy / length];
+        let above = sweep_pose(s[0], s[1], c.push_height + c.approach_height, d);
+        let (_, q_start, t_to, t_down) =
+            self.approach(&self.home, above, Waypoint::Approach, Waypoint::Contact)?;
+        let (q_end, t_sweep) = self.cartesian(
+            q_start,
+            |t| sweep_pose(s[0] + dx * t, s[1] + dy * t, c.push_height, d),
+            length,
+            c.sweep_samples,
+            Motion::Sweep,
+            Waypoint::Sweep,
+        )?;
+        let h = c.approach_height;
+        let end = sweep_pose(e[0], e[1], c.push_height, d);
+        let (q_lifted, t_lift) = self.cartesian(
+            q_end,
+            |t| {
+                let mut p = end;
+                p.translation.vector.z += h * t;
+                p
+            },
+            h,
+            c.approach_samples,
+            Motion::Lift,
+            Waypoint::Approach,
+        )?;
+        let seg = |motion, duration| Segment { motion, duration };
+        Ok(ActionTiming {
+            segments: vec![
+                seg(Motion::ToApproach, t_to),
+                seg(Motion::Descend, t_down),
+                seg(Motion::Sweep, t_sweep),
+                seg(Motion::Lift, t_lift),
+                seg(Motion::ToHome, self.move_time(&q_lifted, &self.home)),
+            ],
+        })
+    }
+}
+
+/// Picks the elbow-up solution: highest elbow, then highest wrist, then smallest joint angles.
+fn elbow_up(robot: &Ur5, solutions: &[Joints]) -> Result<Option<Joints>, TimingError> {
+    let height = |q: &Joints, link: &str| {
+        robot
+            .link_poses(q)
+            .into_iter()
+            .find(|(name, _)| name == link)
+            .map(|(_, pose)| pose.translation.vector.z)
+    };
+    let mut best: Option<(Joints, [f64; 3])> = None;
+    for q in solutions {
+        let elbow = height(q, "forearm_link").ok_or(TimingError::NoElbowLink)?;
+        let wrist = height(q, "wrist_2_link").unwrap_or(0.0);
+        let key = [elbow, wrist, -q.iter().map(|a| a.abs()).sum::<f64>()];
+        let better = match &best {
+            None => true,
+            Some((_, k)) => key
+                .iter()
+                .zip(k)
+                .map(|(a, b)| (a - b, 1e-9))
+                .find(|(diff, tol)| diff.abs() > *tol)
+                .is_some_and(|(diff, _)| diff > 0.0),
+        };
+        if better {
+            best = Some((*q, key));
+        }
+    }
+    Ok(best.map(|(q, _)| q))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn model() -> Timing {
+        Timing::new(Ur5::embedded(), Config::default().timing).unwrap()
+    }
+
+    #[test]
+    fn trapezoid_and_triangle_match_their_formulas() {
+        // v = pi/2, a = 2.5: the cruise phase exists above v^2 / a = 0.987 rad.
+        let (v, a) = (std::f64::consts::FRAC_PI_2, 2.5);
+        let long = 2.0;
+        assert!((trapezoid_time(long, v, a) - (long / v + v / a)).abs() < 1e-12);
+        let short = 0.5;
+        assert!((trapezoid_time(short, v, a) - 2.0 * (short / a).sqrt()).abs() < 1e-12);
+        // The two branches meet where the cruise phase vanishes.
+        let edge = v * v / a;
+        assert!((trapezoid_time(edge, v, a) - 2.0 * v / a).abs() < 1e-12);
+    }
+
+    #[test]
+    fn single_joint_move_is_the_trapezoid() {
+        let m = model();
+        let a = m.home();
+        let mut b = a;
+        b[0] += 1.5;
+        let (v, acc) = (std::f64::consts::PI * 0.5, 5.0 * 0.5);
+        assert!((m.move_time(&a, &b) - (1.5 / v + v / acc)).abs() < 1e-12);
+        let mut c = a;
+        c[2] -= 0.3;
+        assert!((m.move_time(&a, &c) - 2.0 * (0.3 / acc).sqrt()).abs() < 1e-12);
+        // Synchronised: the slowest joint sets the duration.
+        let mut both = b;
+        both[2] -= 0.3;
+        assert_eq!(m.move_time(&a, &both), m.move_time(&a, &b));
+    }
+
+    #[test]
+    fn home_is_the_configured_pose() {
+        let m = model();
+        let pose = m.robot().fk(&m.home());
+        let p = pose.translation.vector;
+        assert!((p - Vector3::new(-0.40, 0.10, 0.50)).norm() < 1e-9);
+        let z = pose.rotation * Vector3::z();
+        assert!((z - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn durations_are_positive_and_grow_with_distance() {
+        let m = model();
+        let near = m.pick([-0.40, 0.05], [-0.40, 0.0]).unwrap();
+        let far = m.pick([-0.40, 0.05], [-0.40, -0.28]).unwrap();
+        assert!(near.total() > 2.0, "two gripper seconds at least: {}", near.total());
+        assert!(far.total() > near.total());
+        let short = m.push([-0.30, 0.0], [-0.30, 0.05]).unwrap();
+        let long = m.push([-0.30, 0.0], [-0.30, 0.25]).unwrap();
+        assert!(short.total() > 0.0);
+        assert!(long.total() > short.total());
+        // The sweep runs at the tool speed.
+        let sweep = long.segments.iter().find(|s| s.motion == Motion::Sweep).unwrap();
+        assert!(sweep.duration >= 0.25 / 0.1 - 1e-9);
+    }
+
+    #[test]
+    fn unreachable_actions_say_where() {
+        let m = model();
+        assert_eq!(
+            m.pick([-2.0, 0.0], [-0.4, 0.0]),
+            Err(Infeasible::Unreachable(Waypoint::Approach))
+        );
+        assert_eq!(m.push([-0.3, 0.0], [-0.3, 0.0]), Err(Infeasible::DegenerateSweep));
+    }
+}

@@ -1,0 +1,618 @@
+//! The sorting task: state, the 2N high-level actions, their outcomes, masks and rewards.
+//!
+//! Action `a < N` is pick(a), `a >= N` is push(a - N), with N = `scene.max_objects`.
+//! Every action's plan (placement point, sweep, timing) is a pure function of the state:
+//! placements draw from a generator seeded by (episode seed, step, object), so computing a
+//! plan early (for a mask) or late (for a step) gives the same answer.
+
+use crate::config::{Config, InvalidAction};
+use crate::physics::PushSim;
+use crate::push::{self, PushPlan};
+use crate::robot::timing::{ActionTiming, Infeasible, Timing};
+use crate::scene::{dist, on_table, Color, Scene, SceneError};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// The two kinds of high-level action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionKind {
+    /// Grasp the object and place it in its goal region.
+    Pick,
+    /// Sweep the forearm through the object toward its goal.
+    Push,
+}
+
+/// A decoded action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Action {
+    /// Pick or push.
+    pub kind: ActionKind,
+    /// The object slot.
+    pub object: usize,
+}
+
+/// Why an action is masked out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Invalid {
+    /// The slot holds no object.
+    #[error("slot {0} holds no object")]
+    NoObject(usize),
+    /// The object is already in its goal.
+    #[error("object {0} is already sorted")]
+    Sorted(usize),
+    /// No collision-free place point was found in the goal region.
+    #[error("no free place point in the goal region of object {0}")]
+    NoPlacement(usize),
+    /// The sweep's geometry has no valid start or end.
+    #[error("no sweep for object {object}: {reason}")]
+    NoSweep {
+        /// The object.
+        object: usize,
+        /// The geometric reason.
+        reason: push::PushInfeasible,
+    },
+    /// The arm cannot execute it.
+    #[error("object {object}: {reason}")]
+    Infeasible {
+        /// The object.
+        object: usize,
+        /// The kinematic reason.
+        reason: Infeasible,
+    },
+}
+
+/// Why a task call failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    /// The action index is outside `0..2N`.
+    #[error("action {action} is outside the action space [0, {n_actions})")]
+    ActionOutOfRange {
+        /// The index given.
+        action: i64,
+        /// 2N.
+        n_actions: usize,
+    },
+    /// A masked action under `invalid_action = "raise"`.
+    #[error("invalid action {action}: {reason}")]
+    InvalidAction {
+        /// The index given.
+        action: usize,
+        /// Why it is masked.
+        reason: Invalid,
+    },
+    /// The episode has ended: call reset.
+    #[error("the episode has ended: call reset() before step()")]
+    EpisodeOver,
+    /// A given scene is invalid.
+    #[error("invalid scene: {0}")]
+    Scene(#[from] SceneError),
+}
+
+/// The planned execution of one action.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Plan {
+    /// Place the object here.
+    Pick {
+        /// Place point.
+        place: [f64; 2],
+        /// The arm's motions.
+        timing: ActionTiming,
+    },
+    /// Sweep the pusher along this line.
+    Push {
+        /// The sweep.
+        sweep: PushPlan,
+        /// The arm's motions.
+        timing: ActionTiming,
+    },
+}
+
+impl Plan {
+    /// The action's duration (s).
+    pub fn duration(&self) -> f64 {
+        match self {
+            Plan::Pick { timing, .. } | Plan::Push { timing, .. } => timing.total(),
+        }
+    }
+}
+
+/// What an action does to the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// The action.
+    pub action: Action,
+    /// Its plan, or why it is masked.
+    pub plan: Result<Plan, Invalid>,
+    /// Object centres afterwards (unchanged for an invalid action).
+    pub positions: Vec<[f64; 2]>,
+    /// Seconds the action costs: its duration, or the invalid-action penalty.
+    pub duration: f64,
+    /// Objects whose centre moved by more than 0.1 mm.
+    pub moved: Vec<usize>,
+}
+
+impl Outcome {
+    /// True when the action was executable.
+    pub fn valid(&self) -> bool {
+        self.plan.is_ok()
+    }
+}
+
+/// How the episode stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Still running.
+    Running,
+    /// Every object sorted.
+    Success,
+    /// An object left the table.
+    Fallen,
+    /// Objects remain unsorted but no action is valid.
+    Stuck,
+}
+
+/// The result of a step, as the environment reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    /// What the action did.
+    pub outcome: Outcome,
+    /// Reward: minus the duration, plus the optional terms.
+    pub reward: f64,
+    /// Episode status after the step.
+    pub status: Status,
+    /// The step limit was reached.
+    pub truncated: bool,
+}
+
+/// Everything that defines the task's future: snapshot it to branch.
+#[derive(Debug, Clone)]
+pub struct TaskState {
+    scene: Scene,
+    episode_seed: u64,
+    steps: usize,
+    elapsed: f64,
+    status: Status,
+    plans: Vec<Option<Result<Plan, Invalid>>>,
+}
+
+/// The static parts shared by every env of one config.
+#[derive(Debug)]
+pub struct Model {
+    /// The configuration.
+    pub config: Config,
+    /// The robot timing model.
+    pub timing: Timing,
+}
+
+/// One sorting environment.
+pub struct Task {
+    model: Arc<Model>,
+    sim: PushSim,
+    state: TaskState,
+}
+
+/// Sum of each object's distance to its goal centre (m): the paper's heuristic.
+pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
+    positions
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| dist(p, scene.goal_of(i)))
+        .sum()
+}
+
+/// Margin around the table in the observation bounds (m).
+const OBS_MARGIN: f64 = 0.5;
+
+/// splitmix64: decorrelates the per-(step, object) placement seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Task {
+    /// A task with an empty table; call [`Task::reset`] before stepping.
+    pub fn new(model: Arc<Model>) -> Task {
+        let sim = PushSim::new(&model.config);
+        let state = TaskState {
+            scene: Scene {
+                positions: Vec::new(),
+                colors: Vec::new(),
+                goals: [[0.0; 2]; 2],
+            },
+            episode_seed: 0,
+            steps: 0,
+            elapsed: 0.0,
+            status: Status::Running,
+            plans: Vec::new(),
+        };
+        Task { model, sim, state }
+    }
+
+    /// The shared model.
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    fn config(&self) -> &Config {
+        &self.model.config
+    }
+
+    /// Slots N.
+    pub fn slots(&self) -> usize {
+        self.config().scene.max_objects
+    }
+
+    /// Actions 2N.
+    pub fn n_actions(&self) -> usize {
+        2 * self.slots()
+    }
+
+    /// Length of the state observation: 4 per slot, 3 per goal.
+    pub fn obs_len(&self) -> usize {
+        4 * self.slots() + 6
+    }
+
+    /// The current table.
+    pub fn scene(&self) -> &Scene {
+        &self.state.scene
+    }
+
+    /// Steps taken this episode.
+    pub fn steps(&self) -> usize {
+        self.state.steps
+    }
+
+    /// Seconds spent this episode.
+    pub fn elapsed(&self) -> f64 {
+        self.state.elapsed
+    }
+
+    /// Episode status.
+    pub fn status(&self) -> Status {
+        self.state.status
+    }
+
+    /// A snapshot of the whole state, generator included.
+    pub fn get_state(&self) -> TaskState {
+        self.state.clone()
+    }
+
+    /// Restores a snapshot from [`Task::get_state`].
+    pub fn set_state(&mut self, state: TaskState) {
+        self.state = state;
+    }
+
+    /// Starts an episode from `seed`: a random object count and scene, as configured.
+    pub fn reset(&mut self, seed: u64) -> Result<(), TaskError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let [lo, hi] = self.config().scene.n_objects;
+        let n = rng.random_range(lo..=hi);
+        let scene = Scene::sample(&self.config().scene, n, &mut rng)?;
+        self.start(scene, rng);
+        Ok(())
+    }
+
+    /// Starts an episode from a given table; `seed` drives the place points.
+    pub fn reset_to(&mut self, scene: Scene, seed: u64) -> Result<(), TaskError> {
+        scene.validate(&self.config().scene, self.config().robot.base_radius)?;
+        self.start(scene, ChaCha8Rng::seed_from_u64(seed));
+        Ok(())
+    }
+
+    /// Rebuilds the table from a state observation (as [`Task::write_obs`] writes it),
+    /// unvalidated: observed tables may hold disks a hair closer than 2 r after a push.
+    /// `seed` drives the place points.
+    pub fn load_observation(&mut self, obs: &[f32], seed: u64) {
+        let slots = self.slots();
+        let mut scene = Scene {
+            positions: Vec::with_capacity(slots),
+            colors: Vec::with_capacity(slots),
+            goals: [[0.0; 2]; 2],
+        };
+        for o in obs[..4 * slots].chunks_exact(4) {
+            let color = if o[2] > 0.5 {
+                Color::Red
+            } else if o[3] > 0.5 {
+                Color::Blue
+            } else {
+                continue;
+            };
+            scene.positions.push([f64::from(o[0]), f64::from(o[1])]);
+            scene.colors.push(color);
+        }
+        for (g, o) in obs[4 * slots..].chunks_exact(3).take(2).enumerate() {
+            scene.goals[g] = [f64::from(o[0]), f64::from(o[1])];
+        }
+        self.start(scene, ChaCha8Rng::seed_from_u64(seed));
+    }
+
+    /// The heuristic of the current table (m).
+    pub fn heuristic(&self) -> f64 {
+        heuristic(&self.state.scene, &self.state.scene.positions)
+    }
+
+    fn start(&mut self, scene: Scene, mut rng: ChaCha8Rng) {
+        let episode_seed = rng.random();
+        let n = scene.len();
+        self.state = TaskState {
+            scene,
+            episode_seed,
+            steps: 0,
+            elapsed: 0.0,
+            status: Status::Running,
+            plans: vec![None; 2 * n],
+        };
+        self.state.status = self.status_now();
+    }
+
+    /// True when object `i` is inside its goal region.
+    pub fn is_sorted(&self, i: usize) -> bool {
+        let s = &self.state.scene;
+        dist(s.positions[i], s.goal_of(i)) <= self.config().scene.goal_radius
+    }
+
+    /// Number of sorted objects.
+    pub fn sorted_count(&self) -> usize {
+        (0..self.state.scene.len()).filter(|&i| self.is_sorted(i)).count()
+    }
+
+    /// Decodes an action index.
+    pub fn decode(&self, action: i64) -> Result<Action, TaskError> {
+        let slots = self.slots();
+        let out = || TaskError::ActionOutOfRange {
+            action,
+            n_actions: 2 * slots,
+        };
+        let a = usize::try_from(action).map_err(|_| out())?;
+        match a {
+            a if a < slots => Ok(Action {
+                kind: ActionKind::Pick,
+                object: a,
+            }),
+            a if a < 2 * slots => Ok(Action {
+                kind: ActionKind::Push,
+                object: a - slots,
+            }),
+            _ => Err(out()),
+        }
+    }
+
+    /// The plan of `action` in the current state, or why it is masked (cached).
+    pub fn plan(&mut self, action: Action) -> Result<Plan, Invalid> {
+        let i = action.object;
+        let n = self.state.scene.len();
+        if i >= n {
+            return Err(Invalid::NoObject(i));
+        }
+        if self.is_sorted(i) {
+            return Err(Invalid::Sorted(i));
+        }
+        let slot = i + if action.kind == ActionKind::Push { n } else { 0 };
+        if let Some(plan) = &self.state.plans[slot] {
+            return plan.clone();
+        }
+        let plan = match action.kind {
+            ActionKind::Pick => self.plan_pick(i),
+            ActionKind::Push => self.plan_push(i),
+        };
+        self.state.plans[slot] = Some(plan.clone());
+        plan
+    }
+
+    fn plan_pick(&self, i: usize) -> Result<Plan, Invalid> {
+        let cfg = self.config();
+        let s = &self.state.scene;
+        let goal = s.goal_of(i);
+        let r = cfg.scene.object_radius;
+        let clearance = 2.0 * r + cfg.pick.padding;
+        let seed = mix(self.state.episode_seed ^ mix(((self.state.steps as u64) << 32) | i as u64));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let radius = cfg.scene.goal_radius;
+        for _ in 0..cfg.pick.placement_attempts {
+            // Uniform in the disk: the square root keeps the density even.
+            let rho = radius * rng.random::<f64>().sqrt();
+            let phi = std::f64::consts::TAU * rng.random::<f64>();
+            let q = [goal[0] + rho * phi.cos(), goal[1] + rho * phi.sin()];
+            let free = s
+                .positions
+                .iter()
+                .enumerate()
+                .all(|(j, &p)| j == i || dist(p, q) >= clearance);
+            if free && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r && on_table(&cfg.scene, q) {
+                let timing = self
+                    .model
+                    .timing
+                    .pick(s.positions[i], q)
+                    .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
+                return Ok(Plan::Pick { place: q, timing });
+            }
+        }
+        Err(Invalid::NoPlacement(i))
+    }
+
+    fn plan_push(&self, i: usize) -> Result<Plan, Invalid> {
+        let cfg = self.config();
+        let s = &self.state.scene;
+        let sweep = push::plan_push(
+            &s.positions,
+            i,
+            s.goal_of(i),
+            cfg.scene.object_radius,
+            cfg.robot.base_radius,
+            &cfg.push,
+        )
+        .map_err(|reason| Invalid::NoSweep { object: i, reason })?;
+        let timing = self
+            .model
+            .timing
+            .push(sweep.start, sweep.end)
+            .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
+        Ok(Plan::Push { sweep, timing })
+    }
+
+    /// The action mask: `true` where the action is valid now.
+    pub fn action_masks(&mut self) -> Vec<bool> {
+        let mut out = vec![false; self.n_actions()];
+        self.write_masks(&mut out);
+        out
+    }
+
+    /// Writes the action mask into `out` (length 2N).
+    pub fn write_masks(&mut self, out: &mut [bool]) {
+        let slots = self.slots();
+        out.fill(false);
+        if self.state.status != Status::Running {
+            return;
+        }
+        for i in 0..self.state.scene.len() {
+            for (kind, offset) in [(ActionKind::Pick, 0), (ActionKind::Push, slots)] {
+                out[i + offset] = self.plan(Action { kind, object: i }).is_ok();
+            }
+        }
+    }
+
+    /// What `action` would do, without changing the task (plans are cached).
+    pub fn predict(&mut self, action: Action) -> Outcome {
+        let plan = self.plan(action);
+        let before = &self.state.scene.positions;
+        let mut positions = before.clone();
+        match &plan {
+            Ok(Plan::Pick { place, .. }) => positions[action.object] = *place,
+            Ok(Plan::Push { sweep, .. }) => {
+                self.sim.simulate(
+                    before,
+                    sweep,
+                    self.model.config.timing.cartesian_speed,
+                    &mut positions,
+                );
+            }
+            Err(_) => {}
+        }
+        let moved = (0..positions.len())
+            .filter(|&j| dist(positions[j], before[j]) > 1e-4)
+            .collect();
+        let duration = match &plan {
+            Ok(p) => p.duration(),
+            Err(_) => self.config().task.invalid_action_penalty,
+        };
+        Outcome {
+            action,
+            plan,
+            positions,
+            duration,
+            moved,
+        }
+    }
+
+    /// Executes the action with index `action`.
+    pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
+        let decoded = self.decode(action)?;
+        if self.state.status != Status::Running {
+            return Err(TaskError::EpisodeOver);
+        }
+        let outcome = self.predict(decoded);
+        if let Err(reason) = &outcome.plan {
+            if self.config().task.invalid_action == InvalidAction::Raise {
+                return Err(TaskError::InvalidAction {
+                    action: action as usize,
+                    reason: reason.clone(),
+                });
+            }
+        }
+        let model = Arc::clone(&self.model);
+        let task = &model.config.task;
+        let h_before = heuristic(&self.state.scene, &self.state.scene.positions);
+        let h_after = heuristic(&self.state.scene, &outcome.positions);
+        let mut reward = -outcome.duration + task.progress_weight * (h_before - h_after);
+        let changed = outcome.valid();
+        self.state.scene.positions.clone_from(&outcome.positions);
+        self.state.steps += 1;
+        self.state.elapsed += outcome.duration;
+        if changed {
+            self.state.plans.iter_mut().for_each(|p| *p = None);
+        }
+        self.state.status = self.status_now();
+        if self.state.status == Status::Success {
+            reward += task.success_bonus;
+        }
+        Ok(StepResult {
+            outcome,
+            reward,
+            status: self.state.status,
+            truncated: self.state.status == Status::Running && self.state.steps >= task.max_steps,
+        })
+    }
+
+    fn status_now(&mut self) -> Status {
+        let cfg = &self.model.config.scene;
+        let s = &self.state.scene;
+        if s.positions.iter().any(|&p| !on_table(cfg, p)) {
+            return Status::Fallen;
+        }
+        if self.sorted_count() == s.len() {
+            return Status::Success;
+        }
+        // plan() is only asked once the episode counts as running.
+        self.state.status = Status::Running;
+        let any_valid = (0..s.len()).any(|i| {
+            [ActionKind::Pick, ActionKind::Push]
+                .into_iter()
+                .any(|kind| self.plan(Action { kind, object: i }).is_ok())
+        });
+        if any_valid {
+            Status::Running
+        } else {
+            Status::Stuck
+        }
+    }
+
+    /// Bounds of coordinates in observations: the table, a margin around it, and the
+    /// origin (empty slots are zeros).
+    fn coordinate_bounds(&self) -> [[f32; 2]; 2] {
+        let s = &self.config().scene;
+        let b = |r: [f64; 2]| [(r[0] - OBS_MARGIN).min(0.0) as f32, (r[1] + OBS_MARGIN).max(0.0) as f32];
+        [b(s.table_x), b(s.table_y)]
+    }
+
+    /// Observation bounds (low, high), each of length [`Task::obs_len`].
+    pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let [bx, by] = self.coordinate_bounds();
+        let radius = self.config().scene.goal_radius as f32;
+        let mut low = Vec::with_capacity(self.obs_len());
+        let mut high = Vec::with_capacity(self.obs_len());
+        for _ in 0..self.slots() {
+            low.extend([bx[0], by[0], 0.0, 0.0]);
+            high.extend([bx[1], by[1], 1.0, 1.0]);
+        }
+        for _ in 0..2 {
+            low.extend([bx[0], by[0], 0.0]);
+            high.extend([bx[1], by[1], radius]);
+        }
+        (low, high)
+    }
+
+    /// Writes the state observation into `out` (length [`Task::obs_len`]): per slot
+    /// (x, y, is_red, is_blue), zeros for empty slots; then per goal (x, y, radius).
+    /// Coordinates are clipped to [`Task::obs_bounds`] (only fallen objects reach them).
+    pub fn write_obs(&self, out: &mut [f32]) {
+        out.fill(0.0);
+        let s = &self.state.scene;
+        let [bx, by] = self.coordinate_bounds();
+        for (i, (p, c)) in s.positions.iter().zip(&s.colors).enumerate() {
+            let o = &mut out[4 * i..4 * i + 4];
+            o[0] = (p[0] as f32).clamp(bx[0], bx[1]);
+            o[1] = (p[1] as f32).clamp(by[0], by[1]);
+            o[2 + c.index()] = 1.0;
+        }
+        let base = 4 * self.slots();
+        for (g, goal) in s.goals.iter().enumerate() {
+            let o = &mut out[base + 3 * g..base + 3 * g + 3];
+            o[0] = goal[0] as f32;
+            o[1] = goal[1] as f32;
+            o[2] = self.config().scene.goal_radius as f32;
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! `forearm_push._core.SortCore`: one sorting task, stepped with the GIL released.
+
+use crate::config::PyConfig;
+use crate::conv;
+use crate::errors::{SceneError, ToPyErr};
+use forearm_push_core::robot::timing::Timing;
+use forearm_push_core::robot::Ur5;
+use forearm_push_core::scene::{Color, Scene};
+use forearm_push_core::task::{ActionKind, Model, Outcome, Plan, Status, Task, TaskState};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// An opaque snapshot of a task (scene, generator, counters) for `set_state`.
+#[pyclass(name = "TaskState", module = "forearm_push._core", frozen)]
+pub struct PyTaskState {
+    state: TaskState,
+}
+
+/// One sorting task: the Rust side of `ForearmPushSortEnv`.
+#[pyclass(name = "SortCore", module = "forearm_push._core")]
+pub struct PySortCore {
+    task: Task,
+}
+
+/// The shared model (robot, timing) of a config.
+pub fn model(config: &PyConfig) -> PyResult<Arc<Model>> {
+    let cfg = config.inner.clone();
+    let robot = if cfg.robot.urdf.is_empty() {
+        Ur5::embedded()
+    } else {
+        Ur5::from_urdf_file(&PathBuf::from(&cfg.robot.urdf)).map_err(ToPyErr::to_py)?
+    };
+    let timing = Timing::new(robot, cfg.timing.clone()).map_err(ToPyErr::to_py)?;
+    Ok(Arc::new(Model { config: cfg, timing }))
+}
+
+fn kind_name(kind: ActionKind) -> &'static str {
+    match kind {
+        ActionKind::Pick => "pick",
+        ActionKind::Push => "push",
+    }
+}
+
+fn status_name(status: Status) -> Option<&'static str> {
+    match status {
+        Status::Running => None,
+        Status::Success => Some("success"),
+        Status::Fallen => Some("fallen"),
+        Status::Stuck => Some("stuck"),
+    }
+}
+
+/// The outcome of an action as a dict.
+pub fn outcome_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("action_valid", o.valid())?;
+    d.set_item("action_kind", kind_name(o.action.kind))?;
+    d.set_item("action_object", o.action.object)?;
+    d.set_item("duration", o.duration)?;
+    d.set_item("objects_moved", o.moved.len())?;
+    d.set_item("moved", o.moved.clone())?;
+    d.set_item("positions", conv::points_array(py, &o.positions))?;
+    match &o.plan {
+        Ok(Plan::Pick { place, .. }) => d.set_item("place", PyArray1::from_slice(py, place))?,
+        Ok(Plan::Push { sweep, .. }) => {
+            d.set_item("sweep_start", PyArray1::from_slice(py, &sweep.start))?;
+            d.set_item("sweep_end", PyArray1::from_slice(py, &sweep.end))?;
+        }
+        Err(reason) => d.set_item("invalid_reason", reason.to_string())?,
+    }
+    Ok(d)
+}
+
+impl PySortCore {
+    fn action(&self, action: i64) -> PyResult<forearm_push_core::task::Action> {
+        self.task.decode(action).map_err(ToPyErr::to_py)
+    }
+}
+
+#[pymethods]
+impl PySortCore {
+    #[new]
+    fn new(config: PyRef<'_, PyConfig>) -> PyResult<PySortCore> {
+        Ok(PySortCore {
+            task: Task::new(model(&config)?),
+        })
+    }
+
+    /// Samples a new episode from `seed`.
+    fn reset(&mut self, py: Python<'_>, seed: u64) -> PyResult<()> {
+        let task = &mut self.task;
+        py.detach(|| task.reset(seed)).map_err(ToPyErr::to_py)
+    }
+
+    /// Starts from a given table: positions (n, 2), colours (n,) of 0 red / 1 blue, goals
+    /// (2, 2) with row 0 red, row 1 blue.
+    fn reset_to(
+        &mut self,
+        positions: PyReadonlyArray2<'_, f64>,
+        colors: PyReadonlyArray1<'_, i64>,
+        goals: PyReadonlyArray2<'_, f64>,
+        seed: u64,
+    ) -> PyResult<()> {
+        let positions = conv::points("scene positions", &positions)?;
+        let goal_rows = conv::points("scene goals", &goals)?;
+        let goals: [[f64; 2]; 2] = goal_rows.try_into().map_err(|g: Vec<[f64; 2]>| {
+            SceneError::new_err(format!("scene goals must have shape (2, 2), got ({}, 2)", g.len()))
+        })?;
+        let colors = colors
+            .as_array()
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| {
+                Color::from_code(c).ok_or_else(|| {
+                    SceneError::new_err(format!("scene colors[{i}] = {c}: must be 0 (red) or 1 (blue)"))
+                })
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let scene = Scene {
+            positions,
+            colors,
+            goals,
+        };
+        self.task.reset_to(scene, seed).map_err(ToPyErr::to_py)
+    }
+
+    /// Executes an action: (reward, terminated, truncated, info).
+    fn step<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
+        let task = &mut self.task;
+        let r = py.detach(|| task.step(action)).map_err(ToPyErr::to_py)?;
+        let info = outcome_dict(py, &r.outcome)?;
+        info.set_item("elapsed", self.task.elapsed())?;
+        info.set_item("sorted", self.task.sorted_count())?;
+        info.set_item("is_success", r.status == Status::Success)?;
+        info.set_item("termination", status_name(r.status))?;
+        Ok((r.reward, r.status != Status::Running, r.truncated, info))
+    }
+
+    /// What an action would do, without changing the task.
+    fn predict<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<Bound<'py, PyDict>> {
+        let a = self.action(action)?;
+        let task = &mut self.task;
+        let outcome = py.detach(|| task.predict(a));
+        outcome_dict(py, &outcome)
+    }
+
+    /// The state observation as a fresh float32 array.
+    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let mut out = vec![0.0f32; self.task.obs_len()];
+        self.task.write_obs(&mut out);
+        PyArray1::from_vec(py, out)
+    }
+
+    /// Observation bounds (low, high) as float32 arrays.
+    fn obs_bounds<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (low, high) = self.task.obs_bounds();
+        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    }
+
+    /// The action mask: True where the action is valid now.
+    fn action_masks<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        let task = &mut self.task;
+        PyArray1::from_vec(py, py.detach(|| task.action_masks()))
+    }
+
+    /// Snapshot of the whole state.
+    fn get_state(&self) -> PyTaskState {
+        PyTaskState {
+            state: self.task.get_state(),
+        }
+    }
+
+    /// Restores a snapshot.
+    fn set_state(&mut self, state: PyRef<'_, PyTaskState>) {
+        self.task.set_state(state.state.clone());
+    }
+
+    /// Object centres, (n, 2).
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        conv::points_array(py, &self.task.scene().positions)
+    }
+
+    /// Object colours, (n,): 0 red, 1 blue.
+    #[getter]
+    fn colors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let c: Vec<i64> = self.task.scene().colors.iter().map(|c| c.index() as i64).collect();
+        PyArray1::from_vec(py, c)
+    }
+
+    /// Goal centres, (2, 2): row 0 red, row 1 blue.
+    #[getter]
+    fn goals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        conv::points_array(py, &self.task.scene().goals)
+    }
+
+    /// Observation / action slots N.
+    #[getter]
+    fn slots(&self) -> usize {
+        self.task.slots()
+    }
+
+    /// Length of the state observation.
+    #[getter]
+    fn obs_len(&self) -> usize {
+        self.task.obs_len()
+    }
+
+    /// Steps this episode.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.task.steps()
+    }
+
+    /// Seconds this episode.
+    #[getter]
+    fn elapsed(&self) -> f64 {
+        self.task.elapsed()
+    }
+
+    /// Sorted objects.
+    #[getter]
+    fn sorted(&self) -> usize {
+        self.task.sorted_count()
+    }
+
+    /// None while running, else "success", "fallen" or "stuck".
+    #[getter]
+    fn termination(&self) -> Option<&'static str> {
+        status_name(self.task.status())
+    }
+}

@@ -1,0 +1,26 @@
+//! Thin pyo3 binding of `forearm-push-core`: conversions, errors, buffers, GIL release.
+
+mod config;
+mod conv;
+mod env;
+mod errors;
+mod planner;
+mod robot;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<config::PyConfig>()?;
+    m.add_class::<robot::PyUr5>()?;
+    m.add_class::<env::PySortCore>()?;
+    m.add_class::<env::PyTaskState>()?;
+    m.add_class::<planner::PyPlanner>()?;
+    let py = m.py();
+    m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
+    m.add("UrdfError", py.get_type::<errors::UrdfError>())?;
+    m.add("SceneError", py.get_type::<errors::SceneError>())?;
+    m.add("InvalidActionError", py.get_type::<errors::InvalidActionError>())?;
+    Ok(())
+}

@@ -1,0 +1,153 @@
+//! `forearm_push.robot.UR5`: kinematics and action timing of the UR5 model.
+
+use crate::config::PyConfig;
+use crate::conv;
+use crate::errors::ToPyErr;
+use forearm_push_core::robot::timing::{ActionTiming, Infeasible, Timing};
+use forearm_push_core::robot::Ur5;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+/// The UR5 model: forward and inverse kinematics from its URDF, and the timing model.
+#[pyclass(name = "UR5", module = "forearm_push._core", frozen)]
+pub struct PyUr5 {
+    timing: Timing,
+}
+
+/// An action's timing as a dict: `feasible`, then `duration` and `segments`, or `reason`.
+pub fn timing_dict<'py>(
+    py: Python<'py>,
+    t: Result<ActionTiming, Infeasible>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("feasible", t.is_ok())?;
+    match t {
+        Ok(t) => {
+            d.set_item("duration", t.total())?;
+            let segments: Vec<(String, f64)> = t
+                .segments
+                .iter()
+                .map(|s| (format!("{:?}", s.motion).to_lowercase(), s.duration))
+                .collect();
+            d.set_item("segments", segments)?;
+        }
+        Err(reason) => d.set_item("reason", reason.to_string())?,
+    }
+    Ok(d)
+}
+
+impl PyUr5 {
+    fn build(robot: Ur5, config: Option<&PyConfig>) -> PyResult<PyUr5> {
+        let cfg = config.map(|c| c.inner.clone()).unwrap_or_default();
+        let timing = Timing::new(robot, cfg.timing).map_err(ToPyErr::to_py)?;
+        Ok(PyUr5 { timing })
+    }
+}
+
+#[pymethods]
+impl PyUr5 {
+    /// The embedded UR5 (or the config's `robot.urdf`), timed by the config's `[timing]`.
+    #[new]
+    #[pyo3(signature = (config=None))]
+    fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
+        let robot = match config.as_ref().map(|c| c.inner.robot.urdf.clone()) {
+            Some(path) if !path.is_empty() => {
+                Ur5::from_urdf_file(&PathBuf::from(path)).map_err(ToPyErr::to_py)?
+            }
+            _ => Ur5::embedded(),
+        };
+        PyUr5::build(robot, config.as_deref())
+    }
+
+    /// A UR5 loaded from a URDF file.
+    #[staticmethod]
+    #[pyo3(signature = (path, config=None))]
+    fn from_urdf(path: PathBuf, config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
+        let robot = Ur5::from_urdf_file(&path).map_err(ToPyErr::to_py)?;
+        PyUr5::build(robot, config.as_deref())
+    }
+
+    /// Pose of `tool0` in `base_link` at joint angles `q`, as a (4, 4) array.
+    fn fk<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = conv::joints("q", q)?;
+        Ok(conv::pose_array(py, &self.timing.robot().fk(&q)))
+    }
+
+    /// Pose of every link of the chain, by name.
+    fn link_poses<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+        let q = conv::joints("q", q)?;
+        let d = PyDict::new(py);
+        for (name, pose) in self.timing.robot().link_poses(&q) {
+            d.set_item(name, conv::pose_array(py, &pose))?;
+        }
+        Ok(d)
+    }
+
+    /// Every IK solution within joint limits for the (4, 4) pose `T`, as a (k, 6) array.
+    #[allow(non_snake_case)]
+    fn ik<'py>(&self, py: Python<'py>, T: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let target = conv::pose("T", T)?;
+        let sols = self.timing.robot().ik(&target);
+        let flat: Vec<f64> = sols.iter().flatten().copied().collect();
+        Ok(PyArray1::from_vec(py, flat).reshape([sols.len(), 6])?)
+    }
+
+    /// The IK solution nearest `q_ref`, or None when `T` is unreachable.
+    #[allow(non_snake_case)]
+    fn ik_nearest<'py>(
+        &self,
+        py: Python<'py>,
+        T: PyReadonlyArray2<'py, f64>,
+        q_ref: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        let target = conv::pose("T", T)?;
+        let q_ref = conv::joints("q_ref", q_ref)?;
+        Ok(self
+            .timing
+            .robot()
+            .ik_nearest(&target, &q_ref)
+            .map(|q| PyArray1::from_slice(py, &q)))
+    }
+
+    /// Duration of a synchronised joint move from `q_a` to `q_b` (s).
+    fn move_time(&self, q_a: PyReadonlyArray1<'_, f64>, q_b: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+        Ok(self.timing.move_time(&conv::joints("q_a", q_a)?, &conv::joints("q_b", q_b)?))
+    }
+
+    /// The home configuration (tool above the home point, pointing down, elbow up).
+    #[getter]
+    fn home<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.timing.home())
+    }
+
+    /// Joint limits as a (6, 2) array of [lower, upper].
+    #[getter]
+    fn joint_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let lim = self.timing.robot().joint_limits();
+        let flat: Vec<f64> = lim.iter().flat_map(|&(lo, hi)| [lo, hi]).collect();
+        PyArray1::from_vec(py, flat).reshape([6, 2]).expect("6 x 2")
+    }
+
+    /// Timing of picking the object at `p` and placing it at `q`: a dict with `feasible`,
+    /// and `duration` and `segments` (motion name, seconds) or the `reason` it is infeasible.
+    fn pick_time<'py>(
+        &self,
+        py: Python<'py>,
+        p: PyReadonlyArray1<'py, f64>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        timing_dict(py, self.timing.pick(conv::point("p", p)?, conv::point("q", q)?))
+    }
+
+    /// Timing of a forearm sweep of the tool from `s` to `e`, as [`PyUr5::pick_time`].
+    fn push_time<'py>(
+        &self,
+        py: Python<'py>,
+        s: PyReadonlyArray1<'py, f64>,
+        e: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        timing_dict(py, self.timing.push(conv::point("s", s)?, conv::point("e", e)?))
+    }
+}

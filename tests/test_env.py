@@ -1,0 +1,227 @@
+"""The Gymnasium contract, determinism, snapshots and the task's rules."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import forearm_push
+from forearm_push import InvalidActionError, SceneError
+from forearm_push.envs.sort import ForearmPushSortEnv
+
+ID = forearm_push.registration.SORT_V0
+
+
+def random_valid(env: ForearmPushSortEnv, rng: np.random.Generator) -> int:
+    return int(rng.choice(np.flatnonzero(env.action_masks())))
+
+
+def test_check_env_passes_without_warnings() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ID).unwrapped, skip_render_check=True)
+
+
+def test_spaces_follow_the_slots(env: ForearmPushSortEnv) -> None:
+    assert env.action_space == gym.spaces.Discrete(20)
+    assert env.observation_space.shape == (46,)
+    assert env.observation_space.dtype == np.float32
+    obs, _ = env.reset(seed=1)
+    n = len(env.positions)
+    assert 3 <= n <= 10
+    np.testing.assert_allclose(obs[: 4 * n].reshape(n, 4)[:, :2], env.positions, atol=1e-6)
+    assert np.all(obs[4 * n : 40] == 0.0), "empty slots are zeros"
+    np.testing.assert_allclose(obs[40:].reshape(2, 3)[:, :2], env.goals, atol=1e-6)
+    assert np.all(obs[40:].reshape(2, 3)[:, 2] == np.float32(0.15))
+    colors = obs[: 4 * n].reshape(n, 4)[:, 2:]
+    np.testing.assert_array_equal(colors.argmax(axis=1), env.colors)
+
+
+def rollout(seed: int, steps: int) -> list[tuple[object, ...]]:
+    env = gym.make(ID).unwrapped
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out: list[tuple[object, ...]] = [(obs.tobytes(),)]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(random_valid(env, rng))
+        out.append((obs.tobytes(), reward, terminated, truncated, repr(sorted(info.items()))))
+        if terminated or truncated:
+            obs, _ = env.reset()
+            out.append((obs.tobytes(),))
+    return out
+
+
+def test_same_seed_same_rollout_bit_for_bit() -> None:
+    a, b = rollout(3, 200), rollout(3, 200)
+    assert a == b
+    assert a != rollout(4, 200)
+
+
+def test_state_snapshot_gives_identical_futures(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=11)
+    rng = np.random.default_rng(0)
+    env.step(random_valid(env, rng))
+    state = env.get_state()
+    actions = []
+    first = []
+    for _ in range(6):
+        if env._core.termination is not None:
+            break
+        a = random_valid(env, rng)
+        actions.append(a)
+        first.append(env.step(a)[0].tobytes())
+    env.set_state(state)
+    again = [env.step(a)[0].tobytes() for a in actions]
+    assert first == again
+
+
+def test_predict_matches_step_and_changes_nothing(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=5)
+    n = env.slots
+    for a in np.flatnonzero(env.action_masks())[:: 3]:
+        before = env.positions.copy()
+        outcome = env.predict(int(a))
+        np.testing.assert_array_equal(env.positions, before)
+        state = env.get_state()
+        _, reward, _, _, info = env.step(int(a))
+        np.testing.assert_array_equal(env.positions, outcome["positions"])
+        assert reward == -outcome["duration"] == -info["duration"]
+        assert info["action_kind"] == ("pick" if a < n else "push")
+        env.set_state(state)
+
+
+def test_pick_places_the_object_in_its_goal(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=2)
+    i = 0
+    _, reward, _, _, info = env.step(i)
+    assert info["action_valid"] and info["action_kind"] == "pick"
+    goal = env.goals[env.colors[i]]
+    assert np.linalg.norm(env.positions[i] - goal) <= env.goal_radius
+    assert info["moved"] == [i]
+    # Two gripper seconds plus joint and Cartesian moves.
+    assert reward < -2.0
+    others = np.delete(env.positions, i, axis=0)
+    assert np.all(np.linalg.norm(others - env.positions[i], axis=1) >= 2 * 0.03 + 0.04 - 1e-9)
+
+
+def test_sorted_objects_are_masked_and_success_ends_the_episode(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=8)
+    n = len(env.positions)
+    terminated = False
+    info: dict[str, object] = {}
+    for i in range(n):
+        assert env.action_masks()[i], f"pick({i}) should be valid"
+        _, _, terminated, _, info = env.step(i)
+        mask = env.action_masks()
+        if not terminated:
+            assert not mask[i] and not mask[env.slots + i]
+    assert terminated and info["is_success"] and info["termination"] == "success"
+    assert info["sorted"] == n
+
+
+def test_random_episodes_stay_in_bounds() -> None:
+    env = gym.make(ID).unwrapped
+    rng = np.random.default_rng(0)
+    low, high = env.observation_space.low, env.observation_space.high
+    for episode in range(1000):
+        obs, _ = env.reset(seed=episode)
+        done = False
+        while not done:
+            assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+            obs, reward, terminated, truncated, info = env.step(random_valid(env, rng))
+            assert np.isfinite(reward) and reward < 0
+            done = terminated or truncated
+            if not terminated:
+                x, y = env.positions[:, 0], env.positions[:, 1]
+                assert np.all((x >= -1.0) & (x <= 0.0) & (y >= -0.8) & (y <= 0.8))
+        assert np.all((low <= obs) & (obs <= high))
+
+
+def test_action_outside_the_space_raises_and_env_still_works(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=0)
+    for bad in (-1, 20, 2.5, "3", np.array([1, 2])):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+    env.step(0)
+
+
+def test_masked_action_is_penalised_by_default(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=0)
+    n = len(env.positions)
+    before = env.positions.copy()
+    obs, reward, terminated, _, info = env.step(n)  # pick of an empty slot (n < 10)
+    assert not info["action_valid"] and "no object" in info["invalid_reason"]
+    assert reward == -2.0 and not terminated
+    np.testing.assert_array_equal(env.positions, before)
+
+
+def test_masked_action_raises_when_configured() -> None:
+    env = gym.make(ID, invalid_action="raise").unwrapped
+    env.reset(seed=0)
+    n = len(env.positions)
+    with pytest.raises(InvalidActionError, match="no object"):
+        env.step(n)
+    _, _, _, _, info = env.step(0)
+    assert info["action_valid"]
+
+
+GOOD = {
+    "positions": [[-0.45, 0.0], [-0.35, 0.1]],
+    "colors": [0, 1],
+    "goals": [[-0.3, -0.2], [-0.5, 0.2]],
+}
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"positions": [[-0.45, 0.0], [-0.45, 0.03]]}, "overlap"),
+        ({"positions": [[-0.45, np.nan], [-0.35, 0.1]]}, "not finite"),
+        ({"positions": [-0.45, 0.0, -0.35, 0.1]}, "shape"),
+        ({"goals": [[-0.3, -0.2]]}, "shape"),
+        ({"colors": [0, 2]}, "colors"),
+        ({"colors": [0]}, "shape"),
+        ({"positions": [[-0.5 + 0.07 * i, -0.3] for i in range(11)], "colors": [0] * 11}, "slots"),
+    ],
+)
+def test_bad_scenes_raise_naming_the_problem(
+    env: ForearmPushSortEnv, change: dict[str, object], match: str
+) -> None:
+    with pytest.raises(SceneError, match=match):
+        env.reset(options={"scene": {**GOOD, **change}})
+    obs, _ = env.reset(options={"scene": GOOD})
+    np.testing.assert_allclose(env.positions, GOOD["positions"])
+    assert env.observation_space.contains(obs)
+
+
+def test_bad_config_raises_naming_the_key() -> None:
+    with pytest.raises(forearm_push.ConfigError, match="velocity_scalin"):
+        gym.make(ID, config={"timing": {"velocity_scalin": 0.3}})
+    with pytest.raises(forearm_push.ConfigError, match=r"physics\.dt"):
+        gym.make(ID, dt=float("nan"))
+    with pytest.raises(forearm_push.ConfigError, match="nope"):
+        gym.make(ID, nope=1)
+    with pytest.raises(FileNotFoundError, match="missing.toml"):
+        gym.make(ID, config="missing.toml")
+    env = gym.make(ID, n_objects=[4, 4]).unwrapped
+    env.reset(seed=0)
+    assert len(env.positions) == 4
+
+
+def test_config_file_overrides_the_default(tmp_path: object) -> None:
+    from pathlib import Path
+
+    path = Path(str(tmp_path)) / "c.toml"
+    path.write_text("[scene]\nn_objects = [5, 5]\n[timing]\nvelocity_scaling = 1.0\n")
+    slow = gym.make(ID).unwrapped
+    fast = gym.make(ID, config=str(path)).unwrapped
+    fast.reset(seed=0)
+    assert len(fast.positions) == 5
+    scene = {"positions": fast.positions, "colors": fast.colors, "goals": fast.goals}
+    slow.reset(options={"scene": scene})
+    fast.reset(options={"scene": scene})
+    assert slow.predict(0)["duration"] > fast.predict(0)["duration"]
