@@ -35,7 +35,7 @@ def test_link_poses_end_at_tool0() -> None:
     q = robot.home
     poses = robot.link_poses(q)
     assert "base_link" in poses and "tool0" in poses and "forearm_link" in poses
-    np.testing.assert_allclose(poses["tool0"], robot.fk(q))
+    np.testing.assert_allclose(poses["tool0"], robot.fk(q), atol=1e-12)
 
 
 def test_home_is_above_the_table_pointing_down() -> None:

@@ -44,6 +44,22 @@ def demo(seed: int, n_objects: int | None, config: str | None) -> int:
     return 0
 
 
+def experiment(args: argparse.Namespace) -> int:
+    """Run the experiment with settings from a file, the defaults, and the flags."""
+    from forearm_push import experiment as exp
+
+    settings = exp.Settings.from_toml(args.settings) if args.settings else exp.Settings()
+    if args.paper_scale:
+        settings.scenes = exp.PAPER_SCALE_SCENES
+        settings.out = "results/paper_scale"
+    for name in ("scenes", "n_min", "n_max", "methods", "workers", "out", "config"):
+        value = getattr(args, name)
+        if value is not None:
+            setattr(settings, name, value)
+    exp.main(settings, progress=not args.no_progress)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``forearm-push`` and ``python -m forearm_push``."""
     parser = argparse.ArgumentParser(prog="forearm-push", description=__doc__)
@@ -52,8 +68,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_demo.add_argument("--seed", type=int, default=0)
     p_demo.add_argument("--n-objects", type=int, default=None)
     p_demo.add_argument("--config", default=None, help="TOML file of keys that differ")
+    p_exp = sub.add_parser(
+        "experiment", help="the paper's experiment: every method on the same scenes, n = 3..10"
+    )
+    p_exp.add_argument(
+        "--settings", default=None, help="experiment TOML (default: configs/experiments/default.toml)"
+    )
+    p_exp.add_argument("--paper-scale", action="store_true", help="100 scenes per object count")
+    p_exp.add_argument("--scenes", type=int, default=None, help="scenes per object count")
+    p_exp.add_argument("--n-min", type=int, default=None)
+    p_exp.add_argument("--n-max", type=int, default=None)
+    p_exp.add_argument("--methods", nargs="+", default=None)
+    p_exp.add_argument("--workers", type=int, default=None, help="processes (0: one per core)")
+    p_exp.add_argument("--out", default=None, help="output folder")
+    p_exp.add_argument("--config", default=None, help="env config TOML of keys that differ")
+    p_exp.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)
+    if args.command == "experiment":
+        return experiment(args)
     parser.error(f"unknown command {args.command}")
     return 2

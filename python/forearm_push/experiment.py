@@ -34,6 +34,7 @@ from forearm_push.policies import (
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
+PAPER_SCALE_SCENES = 100
 METHODS = ("pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead")
 EXPERIMENT_KEYS = {
     "n_min", "n_max", "scenes", "seed", "methods", "lookahead_depth", "lookahead_beam",
@@ -219,29 +220,31 @@ def average_reduction(rows: list[dict[str, Any]], method: str) -> float | None:
 
 
 def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console) -> None:
-    """The results on the terminal: mean completion time [95 % CI] per method and count."""
+    """The results on the terminal: per object count, each method's mean completion time with
+    its 95 % CI, and its reduction against pick&place on the same scenes."""
     counts = sorted({r["n"] for r in rows})
-    table = Table(title="task completion time (s), mean [95% CI]; reduction vs pick&place")
-    table.add_column("method")
-    for n in counts:
-        table.add_column(f"n={n}", justify="right")
-    table.add_column("avg reduction", justify="right")
-    table.add_column("success", justify="right")
+    table = Table(title="task completion time (s): mean [95% CI] (reduction vs pick&place)")
+    table.add_column("n", justify="right")
     for method in methods:
+        table.add_column(method, justify="right")
+    cell = {(r["method"], r["n"]): r for r in rows}
+    for n in counts:
         cells = []
-        mine = [r for r in rows if r["method"] == method]
-        for n in counts:
-            r = next(r for r in mine if r["n"] == n)
+        for method in methods:
+            r = cell[(method, n)]
             red = r["reduction_vs_pick_place"]
             red_s = "" if red is None or method == BASELINE else f" ({100 * red:+.0f}%)"
             cells.append(f"{r['time_mean']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}]{red_s}")
-        avg = average_reduction(rows, method)
-        success = np.mean([r["success_rate"] for r in mine])
-        table.add_row(
-            method, *cells,
-            "" if avg is None or method == BASELINE else f"{100 * avg:.1f}%",
-            f"{100 * success:.0f}%",
-        )  # fmt: skip
+        table.add_row(str(n), *cells)
+    averages = [average_reduction(rows, m) for m in methods]
+    table.add_row(
+        "avg", *("" if a is None or m == BASELINE else f"{100 * a:+.1f}%"
+                 for m, a in zip(methods, averages, strict=True)),
+    )  # fmt: skip
+    table.add_row(
+        "success",
+        *(f"{100 * np.mean([cell[(m, n)]['success_rate'] for n in counts]):.0f}%" for m in methods),
+    )
     console.print(table)
 
 

@@ -89,6 +89,8 @@ pub struct PushSim {
     spin_decel: f64,
     settle_speed: f64,
     settle_steps: usize,
+    table: RigidBodyHandle,
+    motor: bool,
 }
 
 impl PushSim {
@@ -122,6 +124,8 @@ impl PushSim {
             spin_decel: SPIN_FRICTION_ARM * mu_g * r / (0.5 * r * r),
             settle_speed: ph.settle_speed,
             settle_steps: (ph.settle_time / dt).ceil() as usize,
+            table: RigidBodyHandle::invalid(),
+            motor: std::env::var("MOTOR").is_ok(),
         };
         sim.reset();
         sim
@@ -155,6 +159,7 @@ impl PushSim {
             .restitution(self.restitution),
         );
         self.pusher = pusher;
+        self.table = w.insert_body(RigidBodyBuilder::fixed());
         self.handles.clear();
         self.active.clear();
     }
@@ -257,6 +262,25 @@ impl PushSim {
                         .friction(self.friction)
                         .restitution(self.restitution),
                 );
+                if self.motor {
+                    let f = (self.mass * self.table_decel) as f32;
+                    let inertia = 0.5 * self.mass * r * r;
+                    let t = (inertia * self.spin_decel) as f32;
+                    let d = 1e6;
+                    let joint = GenericJointBuilder::new(JointAxesMask::empty())
+                        .local_anchor1(to_vec(p))
+                        .motor_model(JointAxis::LinX, MotorModel::ForceBased)
+                        .motor_model(JointAxis::LinY, MotorModel::ForceBased)
+                        .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                        .motor_velocity(JointAxis::LinX, 0.0, d)
+                        .motor_velocity(JointAxis::LinY, 0.0, d)
+                        .motor_velocity(JointAxis::AngX, 0.0, d)
+                        .motor_max_force(JointAxis::LinX, f)
+                        .motor_max_force(JointAxis::LinY, f)
+                        .motor_max_force(JointAxis::AngX, t)
+                        .build();
+                    self.world.impulse_joints.insert(self.table, handle, joint, true);
+                }
                 self.handles[j] = Some(handle);
                 self.active.push(j);
             }
@@ -267,6 +291,7 @@ impl PushSim {
     fn step(&mut self, outcome: &mut PushOutcome, pusher: PusherRect) {
         let dt = self.world.integration_parameters.dt as f64;
         for &i in &self.active {
+            if self.motor { break; }
             let body = &mut self.world.bodies[self.handles[i].expect("active")];
             body.reset_forces(false);
             body.reset_torques(false);

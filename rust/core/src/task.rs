@@ -411,6 +411,7 @@ impl Task {
         let seed = mix(self.state.episode_seed ^ mix(((self.state.steps as u64) << 32) | i as u64));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let radius = cfg.scene.goal_radius;
+        let mut unreachable = None;
         for _ in 0..cfg.pick.placement_attempts {
             // Uniform in the disk: the square root keeps the density even.
             let rho = radius * rng.random::<f64>().sqrt();
@@ -422,15 +423,18 @@ impl Task {
                 .enumerate()
                 .all(|(j, &p)| j == i || dist(p, q) >= clearance);
             if free && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r && on_table(&cfg.scene, q) {
-                let timing = self
-                    .model
-                    .timing
-                    .pick(s.positions[i], q)
-                    .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
-                return Ok(Plan::Pick { place: q, timing });
+                // A free point the arm cannot reach (near the base, say) is not the end:
+                // the next free point may be reachable.
+                match self.model.timing.pick(s.positions[i], q) {
+                    Ok(timing) => return Ok(Plan::Pick { place: q, timing }),
+                    Err(reason) => unreachable = Some(reason),
+                }
             }
         }
-        Err(Invalid::NoPlacement(i))
+        Err(match unreachable {
+            Some(reason) => Invalid::Infeasible { object: i, reason },
+            None => Invalid::NoPlacement(i),
+        })
     }
 
     fn plan_push(&self, i: usize) -> Result<Plan, Invalid> {

@@ -287,6 +287,33 @@ fn exact_singularities_still_solve() {
     assert!(!singular.is_empty() && singular.iter().all(|s| s[5] == 0.0), "{singular:?}");
 }
 
+/// Approaching each singularity (1e-2 .. 1e-15 rad away) the branches stay exact: the FK
+/// residual bound holds, and ik_nearest keeps finding a solution next to q.
+#[test]
+fn near_singular_configurations_still_solve() {
+    let ur5 = Ur5::embedded();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for k in 2..=15 {
+        let eps = 10f64.powi(-k);
+        let mut worst = [0.0f64; 2];
+        for _ in 0..50 {
+            let mut wrist = random_q(&mut rng, &ur5);
+            wrist[4] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { PI - eps };
+            let mut elbow = random_q(&mut rng, &ur5);
+            elbow[2] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { -eps };
+            for (kind, q) in [wrist, elbow].into_iter().enumerate() {
+                let target = ur5.fk(&q);
+                assert!(!ur5.ik(&target).is_empty(), "{q:?}");
+                let nearest = ur5.ik_nearest(&target, &q).expect("reachable");
+                let (dp, dr) = pose_error(&ur5.fk(&nearest), &target);
+                assert!(dp < 1e-9 && dr < 1e-9, "{q:?}: {dp:e} m {dr:e} rad");
+                worst[kind] = worst[kind].max(max_abs_diff(&nearest, &q));
+            }
+        }
+        println!("eps {eps:e}: wrist {:e} elbow {:e}", worst[0], worst[1]);
+    }
+}
+
 #[test]
 fn unreachable_poses_give_nothing_and_never_nan() {
     let ur5 = Ur5::embedded();

@@ -33,8 +33,9 @@ const GEOMETRY_TOLERANCE: f64 = 1e-9;
 /// Configurations at which the closed form is checked against the URDF at load time.
 const VALIDATION_SAMPLES: usize = 48;
 
-/// Below this |sin q5| the wrist is singular and q6 is taken as given: the pose error that
-/// any q6 then causes is of order |sin q5| times the link lengths, far below 1e-9.
+/// Below this |sin q5| the wrist is singular and q6 is chosen (see `singular_theta6`): the
+/// pose error that any q6 then causes is of order |sin q5| times the link lengths, far below
+/// 1e-9, while the atan2 for q6 would be mostly rounding noise.
 const WRIST_SINGULAR: f64 = 1e-12;
 
 /// Rounding can push a cosine (or a squared distance ratio) just past its domain at a
@@ -367,7 +368,11 @@ impl UrGeometry {
         let p = &self.params;
         let r = t.rotation.to_rotation_matrix();
         let m = r.matrix();
-        let (n, o, a) = (m.column(0), m.column(1), m.column(2));
+        let (n, o, a) = (
+            m.column(0).into_owned(),
+            m.column(1).into_owned(),
+            m.column(2).into_owned(),
+        );
         let pos = t.translation.vector;
         if !(pos.iter().chain(m.iter()).all(|v| v.is_finite()) && q6_free.is_finite()) {
             return out;
@@ -388,20 +393,22 @@ impl UrGeometry {
             let x1 = Vector3::new(c1, s1, 0.0);
             let (nz, oz, az) = (n.dot(&z1), o.dot(&z1), a.dot(&z1));
             let s5_abs = (nz * nz + oz * oz).sqrt();
+            // Joint 2's origin is (0, 0, d1); axis 2 is z1, so the arm plane is (x1, base z).
+            let arm_point = p5 - z1 * p.d4 - Vector3::new(0.0, 0.0, p.d1);
+            let singular_t6 = (s5_abs < WRIST_SINGULAR).then(|| {
+                let preferred = p.sign[5] * q6_free + p.offset[5];
+                self.singular_theta6(&n, &o, &arm_point, &x1, preferred)
+            });
             for wrist in [1.0, -1.0] {
                 let t5 = (wrist * s5_abs).atan2(az);
-                let t6 = if s5_abs < WRIST_SINGULAR {
-                    p.sign[5] * q6_free + p.offset[5]
-                } else {
-                    (-wrist * oz).atan2(wrist * nz)
-                };
+                let t6 = singular_t6.unwrap_or_else(|| (-wrist * oz).atan2(wrist * nz));
                 let (s6, c6) = t6.sin_cos();
                 let z4 = -(n * s6 + o * c6);
                 let x4 = z1.cross(&z4);
                 let t234 = x4.z.atan2(x4.dot(&x1)); // y1 = base z
-                // Wrist-1 point, relative to joint 2, in the plane of the arm (x1, y1).
-                let w = p5 - z4 * p.d5 - z1 * p.d4;
-                let (x, y) = (w.dot(&x1), w.z - p.d1);
+                // Wrist-1 point, relative to joint 2, in the arm plane.
+                let w = arm_point - z4 * p.d5;
+                let (x, y) = (w.dot(&x1), w.z);
                 let c3 = (x * x + y * y - p.a2 * p.a2 - p.a3 * p.a3) / (2.0 * p.a2 * p.a3);
                 if c3.abs() > 1.0 + DOMAIN_SLACK {
                     continue; // out of reach of the upper arm and forearm
@@ -420,6 +427,49 @@ impl UrGeometry {
             }
         }
         out
+    }
+
+    /// The DH angle theta6 at the wrist singularity, nearest `preferred` among those the arm
+    /// can reach. There axes 2, 3, 4 and 6 are parallel and a one-parameter family solves
+    /// the pose: turning theta6 swings the wrist-1 point (`arm_point + d5 (sin t6 n + cos t6
+    /// o)`, relative to joint 2) round a circle of radius |d5| in the arm plane, and only the
+    /// arc inside the annulus the upper arm and forearm reach is feasible. If none is, the
+    /// result is the nearest miss and the elbow's domain check rejects it.
+    fn singular_theta6(
+        &self,
+        n: &Vector3<f64>,
+        o: &Vector3<f64>,
+        arm_point: &Vector3<f64>,
+        x1: &Vector3<f64>,
+        preferred: f64,
+    ) -> f64 {
+        let p = &self.params;
+        // In-plane coordinates; n and o lie in the arm plane at the singularity.
+        let plane = |v: &Vector3<f64>| (v.dot(x1), v.z);
+        let (wx, wy) = plane(arm_point);
+        let ((nx, ny), (ox, oy)) = (plane(n), plane(o));
+        let (a, b) = (wx * nx + wy * ny, wx * ox + wy * oy);
+        // |wrist-1 point|^2 = k + span cos(t6 - psi).
+        let k = wx * wx + wy * wy + p.d5 * p.d5;
+        let mut span = 2.0 * p.d5 * a.hypot(b);
+        let mut psi = a.atan2(b);
+        if span < 0.0 {
+            span = -span;
+            psi += std::f64::consts::PI;
+        }
+        let (l2, l3) = (p.a2.abs(), p.a3.abs());
+        let (r_min_sq, r_max_sq) = ((l2 - l3).powi(2), (l2 + l3).powi(2));
+        if span < 1e-15 {
+            return preferred; // the circle is a point: every theta6 is equally (in)feasible
+        }
+        // Feasible: |phi| in [lo, hi], phi = t6 - psi.
+        let lo = ((r_max_sq - k) / span).clamp(-1.0, 1.0).acos();
+        let hi = ((r_min_sq - k) / span).clamp(-1.0, 1.0).acos();
+        let tau = std::f64::consts::TAU;
+        let phi = preferred - psi;
+        let phi = phi - tau * (phi / tau).round();
+        // max/min, not clamp: never panics, even on NaN.
+        psi + phi.abs().max(lo).min(hi).copysign(phi)
     }
 }
 

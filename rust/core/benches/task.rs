@@ -1,0 +1,81 @@
+//! Env steps and planner decisions at n = 3, 6, 10 objects.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use forearm_push_core::config::Config;
+use forearm_push_core::planner::{Planner, PlannerKind};
+use forearm_push_core::robot::timing::Timing;
+use forearm_push_core::robot::Ur5;
+use forearm_push_core::task::{Model, Task};
+use std::hint::black_box;
+use std::sync::Arc;
+
+fn model(n: usize) -> Arc<Model> {
+    let mut config = Config::default();
+    config.scene.n_objects = [n, n];
+    let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
+    Arc::new(Model { config, timing })
+}
+
+/// A task reset to a scene where both the first pick and the first push are valid.
+fn task(n: usize) -> Task {
+    let mut task = Task::new(model(n));
+    for seed in 0.. {
+        task.reset(seed).unwrap();
+        let masks = task.action_masks();
+        if masks[0] && masks[task.slots()] {
+            return task;
+        }
+    }
+    unreachable!()
+}
+
+fn steps(c: &mut Criterion) {
+    let mut group = c.benchmark_group("step");
+    for n in [3, 6, 10] {
+        let mut t = task(n);
+        let state = t.get_state();
+        let push = t.slots() as i64;
+        group.bench_with_input(BenchmarkId::new("pick", n), &n, |b, _| {
+            b.iter(|| {
+                t.set_state(state.clone());
+                black_box(t.step(0).unwrap())
+            })
+        });
+        group.bench_with_input(BenchmarkId::new("push", n), &n, |b, _| {
+            b.iter(|| {
+                t.set_state(state.clone());
+                black_box(t.step(push).unwrap())
+            })
+        });
+        group.bench_with_input(BenchmarkId::new("masks", n), &n, |b, _| {
+            b.iter(|| {
+                t.set_state(state.clone());
+                black_box(t.action_masks())
+            })
+        });
+    }
+    group.finish();
+}
+
+fn decisions(c: &mut Criterion) {
+    let mut group = c.benchmark_group("decision");
+    group.sample_size(20);
+    for n in [3, 6, 10] {
+        let t = task(n);
+        let mut obs = vec![0.0f32; t.obs_len()];
+        t.write_obs(&mut obs);
+        for (name, kind) in [
+            ("greedy", PlannerKind::Greedy),
+            ("lookahead_d2_b3", PlannerKind::Lookahead { depth: 2, beam: 3 }),
+        ] {
+            let mut planner = Planner::new(model(n), kind, 0).unwrap();
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| black_box(planner.decide(&obs).unwrap()))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, steps, decisions);
+criterion_main!(benches);

@@ -1,0 +1,59 @@
+"""The experiment command end to end on a tiny setting."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from forearm_push.cli import main
+from forearm_push.experiment import METHODS, Settings
+
+
+def test_experiment_writes_valid_outputs(tmp_path: Path) -> None:
+    out = tmp_path / "exp"
+    code = main([
+        "experiment", "--scenes", "2", "--n-min", "3", "--n-max", "4",
+        "--workers", "2", "--out", str(out), "--no-progress",
+    ])  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((out / "results.csv").read_text().splitlines()))
+    assert {(r["method"], r["n"]) for r in rows} == {(m, str(n)) for m in METHODS for n in (3, 4)}
+    for r in rows:
+        assert float(r["time_ci_low"]) <= float(r["time_mean"]) <= float(r["time_ci_high"])
+        assert float(r["success_rate"]) == 1.0
+    episodes = list(csv.DictReader((out / "episodes.csv").read_text().splitlines()))
+    assert len(episodes) == len(METHODS) * 2 * 2
+    pp = [e for e in episodes if e["method"] == "pick_place"]
+    assert all(int(e["picks"]) == int(e["n"]) and int(e["pushes"]) == 0 for e in pp)
+    summary = json.loads((out / "results.json").read_text())
+    assert set(summary["average_reduction_vs_pick_place"]) == set(METHODS) - {"pick_place"}
+    png = (out / "completion_time.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_same_scenes_for_every_method(tmp_path: Path) -> None:
+    import gymnasium as gym
+
+    from forearm_push.experiment import scene_seed
+    from forearm_push.registration import SORT_V0
+
+    settings = Settings()
+    tables = []
+    for _ in range(2):
+        env = gym.make(SORT_V0, n_objects=[5, 5]).unwrapped
+        env.reset(seed=scene_seed(settings, 5, 1))
+        tables.append(env.positions.tobytes())
+    assert tables[0] == tables[1]
+
+
+def test_bad_settings_fail_naming_the_key(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text("scenes = 3\nscenez = 4\n")
+    with pytest.raises(ValueError, match="scenez"):
+        Settings.from_toml(path)
+    path.write_text("n_min = 5\nn_max = 3\n")
+    with pytest.raises(ValueError, match="n_min"):
+        Settings.from_toml(path)

@@ -1,0 +1,132 @@
+"""The planners as policies: the paper's choices on hand-built tables, completion on random
+scenes, and single vs batched agreement."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import forearm_push
+from forearm_push.envs.sort import ForearmPushSortEnv
+from forearm_push.policies import (
+    GreedyPolicy,
+    LookaheadPolicy,
+    PickPlacePolicy,
+    PlannerPolicy,
+    RandomPolicy,
+    TimeAwareGreedyPolicy,
+)
+
+ID = forearm_push.registration.SORT_V0
+
+
+def sorted_mask(env: ForearmPushSortEnv) -> np.ndarray:
+    goals = env.goals[env.colors]
+    return np.linalg.norm(env.positions - goals, axis=1) <= env.goal_radius
+
+
+def test_greedy_pushes_when_one_sweep_sorts_three(env: ForearmPushSortEnv) -> None:
+    scene = {
+        "positions": [[-0.52, -0.07], [-0.52, 0.0], [-0.52, 0.07]],
+        "colors": [0, 0, 0],
+        "goals": [[-0.30, 0.0], [-0.45, -0.35]],
+    }
+    obs, _ = env.reset(options={"scene": scene})
+    action, _ = GreedyPolicy().predict(obs)
+    assert action >= env.slots, f"greedy chose pick({action}) over a push"
+    _, _, terminated, _, info = env.step(int(action))
+    assert info["objects_moved"] == 3
+    assert sorted_mask(env).all() and terminated and info["is_success"]
+
+
+def test_greedy_picks_when_a_push_would_scatter(env: ForearmPushSortEnv) -> None:
+    # Two blue objects sit sorted in the corridor of the red object's sweep.
+    scene = {
+        "positions": [[-0.58, 0.0], [-0.42, -0.04], [-0.42, 0.04]],
+        "colors": [0, 1, 1],
+        "goals": [[-0.20, 0.0], [-0.42, 0.0]],
+    }
+    obs, _ = env.reset(options={"scene": scene})
+    push = env.predict(env.slots)
+    assert push["action_valid"] and set(push["moved"]) == {0, 1, 2}, "the sweep hits both"
+    action, _ = GreedyPolicy().predict(obs)
+    assert action == 0, f"greedy chose {action}, not pick(0)"
+
+
+def run_batch(policy: PlannerPolicy, n: int, seeds: range) -> list[dict[str, object]]:
+    """Episodes on many envs at once, decided as one batch per step."""
+    envs = [gym.make(ID, n_objects=[n, n]) for _ in seeds]
+    obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)])
+    live = list(range(len(envs)))
+    results: list[dict[str, object]] = [{"invalid": 0, "steps": 0} for _ in envs]
+    while live:
+        actions, _ = policy.predict(obs[live])
+        still = []
+        for i, a in zip(live, actions, strict=True):
+            o, _, terminated, truncated, info = envs[i].step(int(a))
+            obs[i] = o
+            results[i]["steps"] = int(results[i]["steps"]) + 1  # type: ignore[call-overload]
+            results[i]["invalid"] = int(results[i]["invalid"]) + (not info["action_valid"])  # type: ignore[call-overload]
+            if terminated or truncated:
+                results[i]["success"] = info["is_success"]
+                results[i]["termination"] = info["termination"]
+            else:
+                still.append(i)
+        live = still
+    return results
+
+
+POLICIES = [
+    GreedyPolicy(),
+    TimeAwareGreedyPolicy(),
+    PickPlacePolicy(order="random"),
+    PickPlacePolicy(order="greedy"),
+    RandomPolicy(),
+    LookaheadPolicy(depth=2, beam=2),
+]
+
+
+@pytest.mark.parametrize("policy", POLICIES, ids=lambda p: p.kind)
+@pytest.mark.parametrize("n", range(3, 11))
+def test_every_policy_completes_random_scenes(policy: PlannerPolicy, n: int) -> None:
+    results = run_batch(policy, n, range(100))
+    failures = [r for r in results if not r.get("success") or r["invalid"]]
+    assert not failures, f"{len(failures)} of 100 failed, e.g. {failures[:3]}"
+    if policy.kind.startswith("pick_place"):
+        assert all(r["steps"] == n for r in results), "pick&place takes exactly n steps"
+
+
+@pytest.mark.parametrize(
+    "policy", [GreedyPolicy(), PickPlacePolicy(seed=3), RandomPolicy(seed=5)], ids=lambda p: p.kind
+)
+def test_single_and_batched_decisions_agree(policy: PlannerPolicy) -> None:
+    env = gym.make(ID)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(16)])
+    batched, _ = policy.predict(obs)
+    single = [int(policy.predict(o)[0]) for o in obs]
+    assert batched.dtype == np.int64 and batched.shape == (16,)
+    assert batched.tolist() == single
+
+
+def test_policies_work_through_wrappers() -> None:
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make(ID, n_objects=[4, 4]))
+    obs, _ = env.reset(seed=0)
+    policy = GreedyPolicy()
+    done = False
+    info: dict[str, object] = {}
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    assert info["is_success"]
+    assert info["episode"]["r"] == pytest.approx(-info["elapsed"])  # type: ignore[index]
+
+
+def test_bad_policy_arguments_raise() -> None:
+    with pytest.raises(ValueError, match="order"):
+        PickPlacePolicy(order="sideways")
+    with pytest.raises(ValueError, match="depth"):
+        LookaheadPolicy(depth=0)
+    with pytest.raises(ValueError, match="entries"):
+        GreedyPolicy().predict(np.zeros(7, dtype=np.float32))
