@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import forearm_push
 import gymnasium as gym
 import pytest
-
-import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
 
 

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import warnings
 
+import forearm_push
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
-import forearm_push
 from forearm_push import InvalidActionError, SceneError
 from forearm_push.envs.sort import ForearmPushSortEnv
+from gymnasium.utils.env_checker import check_env
 
 ID = forearm_push.registration.SORT_V0
 
@@ -82,7 +81,7 @@ def test_state_snapshot_gives_identical_futures(env: ForearmPushSortEnv) -> None
 def test_predict_matches_step_and_changes_nothing(env: ForearmPushSortEnv) -> None:
     env.reset(seed=5)
     n = env.slots
-    for a in np.flatnonzero(env.action_masks())[:: 3]:
+    for a in np.flatnonzero(env.action_masks())[::3]:
         before = env.positions.copy()
         outcome = env.predict(int(a))
         np.testing.assert_array_equal(env.positions, before)
@@ -132,7 +131,7 @@ def test_random_episodes_stay_in_bounds() -> None:
         done = False
         while not done:
             assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
-            obs, reward, terminated, truncated, info = env.step(random_valid(env, rng))
+            obs, reward, terminated, truncated, _ = env.step(random_valid(env, rng))
             assert np.isfinite(reward) and reward < 0
             done = terminated or truncated
             if not terminated:
@@ -153,7 +152,7 @@ def test_masked_action_is_penalised_by_default(env: ForearmPushSortEnv) -> None:
     env.reset(seed=0)
     n = len(env.positions)
     before = env.positions.copy()
-    obs, reward, terminated, _, info = env.step(n)  # pick of an empty slot (n < 10)
+    _, reward, terminated, _, info = env.step(n)  # pick of an empty slot (n < 10)
     assert not info["action_valid"] and "no object" in info["invalid_reason"]
     assert reward == -2.0 and not terminated
     np.testing.assert_array_equal(env.positions, before)

@@ -3,11 +3,10 @@ scenes, and single vs batched agreement."""
 
 from __future__ import annotations
 
+import forearm_push
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.policies import (
     GreedyPolicy,
@@ -77,24 +76,32 @@ def run_batch(policy: PlannerPolicy, n: int, seeds: range) -> list[dict[str, obj
     return results
 
 
-POLICIES = [
+PLANNERS = [
     GreedyPolicy(),
     TimeAwareGreedyPolicy(),
     PickPlacePolicy(order="random"),
     PickPlacePolicy(order="greedy"),
-    RandomPolicy(),
     LookaheadPolicy(depth=2, beam=2),
 ]
 
 
-@pytest.mark.parametrize("policy", POLICIES, ids=lambda p: p.kind)
+@pytest.mark.parametrize("policy", PLANNERS, ids=lambda p: p.kind)
 @pytest.mark.parametrize("n", range(3, 11))
-def test_every_policy_completes_random_scenes(policy: PlannerPolicy, n: int) -> None:
+def test_every_planner_completes_random_scenes(policy: PlannerPolicy, n: int) -> None:
     results = run_batch(policy, n, range(100))
     failures = [r for r in results if not r.get("success") or r["invalid"]]
     assert not failures, f"{len(failures)} of 100 failed, e.g. {failures[:3]}"
     if policy.kind.startswith("pick_place"):
         assert all(r["steps"] == n for r in results), "pick&place takes exactly n steps"
+
+
+@pytest.mark.parametrize("n", [3, 10])
+def test_random_policy_only_takes_valid_actions(n: int) -> None:
+    # Random actions undo each other's progress, so they need not finish within the step
+    # limit; they must never be invalid, and every episode must end.
+    results = run_batch(RandomPolicy(seed=1), n, range(100))
+    assert all(r["invalid"] == 0 for r in results)
+    assert all("success" in r for r in results)
 
 
 @pytest.mark.parametrize(

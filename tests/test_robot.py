@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from forearm_push import UrdfError
 from forearm_push.robot import UR5
 
@@ -99,7 +98,9 @@ def test_bad_inputs_raise_naming_the_problem(tmp_path: Path) -> None:
     assert text.count('<joint name="elbow_joint"') == 1
     start = text.index('<joint name="elbow_joint"')
     end = text.index("</joint>", start)
-    tilted.write_text(text[:start] + text[start:end].replace('xyz="0 0 1"', 'xyz="1 0 0"') + text[end:])
+    tilted.write_text(
+        text[:start] + text[start:end].replace('xyz="0 0 1"', 'xyz="1 0 0"') + text[end:]
+    )
     with pytest.raises(UrdfError, match="elbow_joint"):
         UR5.from_urdf(str(tilted))
     robot.fk(np.zeros(6))

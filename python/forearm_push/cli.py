@@ -19,7 +19,9 @@ def demo(seed: int, n_objects: int | None, config: str | None) -> int:
     env = gym.make(SORT_V0, config=config, **overrides)
     _, info = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    table = Table(title=f"random valid actions, seed {seed}, {len(env.unwrapped.positions)} objects")
+    table = Table(
+        title=f"random valid actions, seed {seed}, {len(env.unwrapped.positions)} objects"
+    )
     for column in ("step", "action", "object", "moved", "duration (s)", "sorted"):
         table.add_column(column, justify="right")
     done, step = False, 0
@@ -72,7 +74,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "experiment", help="the paper's experiment: every method on the same scenes, n = 3..10"
     )
     p_exp.add_argument(
-        "--settings", default=None, help="experiment TOML (default: configs/experiments/default.toml)"
+        "--settings",
+        default=None,
+        help="experiment TOML (default: configs/experiments/default.toml)",
     )
     p_exp.add_argument("--paper-scale", action="store_true", help="100 scenes per object count")
     p_exp.add_argument("--scenes", type=int, default=None, help="scenes per object count")

@@ -72,7 +72,9 @@ class Settings:
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
         if not 1 <= self.n_min <= self.n_max:
-            raise ValueError(f"n_min = {self.n_min}, n_max = {self.n_max}: need 1 <= n_min <= n_max")
+            raise ValueError(
+                f"n_min = {self.n_min}, n_max = {self.n_max}: need 1 <= n_min <= n_max"
+            )
         if self.scenes < 1:
             raise ValueError(f"scenes = {self.scenes}: need at least 1")
         bad = [m for m in self.methods if m not in METHODS and m != "random"]
@@ -122,9 +124,7 @@ def scene_seed(settings: Settings, n: int, k: int) -> int:
     return settings.seed + 1000 * n + k
 
 
-def run_episode(
-    policy: PlannerPolicy, method: str, n: int, k: int, settings: Settings
-) -> Episode:
+def run_episode(policy: PlannerPolicy, method: str, n: int, k: int, settings: Settings) -> Episode:
     """Run one episode of ``policy`` on scene (n, k)."""
     env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
     obs, info = env.reset(seed=scene_seed(settings, n, k))
@@ -234,7 +234,9 @@ def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console
             r = cell[(method, n)]
             red = r["reduction_vs_pick_place"]
             red_s = "" if red is None or method == BASELINE else f" ({100 * red:+.0f}%)"
-            cells.append(f"{r['time_mean']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}]{red_s}")
+            cells.append(
+                f"{r['time_mean']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}]{red_s}"
+            )
         table.add_row(str(n), *cells)
     averages = [average_reduction(rows, m) for m in methods]
     table.add_row(

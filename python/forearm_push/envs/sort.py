@@ -201,7 +201,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
             if a.shape == () and np.issubdtype(a.dtype, np.floating) and float(a).is_integer():
                 a = a.astype(np.int64)
             else:
-                raise ValueError(f"action must be an integer in [0, {2 * self.slots}), got {action!r}")
+                raise ValueError(
+                    f"action must be an integer in [0, {2 * self.slots}), got {action!r}"
+                )
         index = int(a)
         if not 0 <= index < 2 * self.slots:
             raise ValueError(f"action {index} is outside the action space [0, {2 * self.slots})")

@@ -50,6 +50,8 @@ pub struct PushOutcome {
     pub moved: u64,
     /// Whether every speed fell below `physics.settle_speed` within `physics.settle_time`.
     pub settled: bool,
+    /// TEMP
+    pub body_steps: usize,
 }
 
 impl PushOutcome {
@@ -197,6 +199,7 @@ impl PushSim {
             max_penetration: 0.0,
             moved: 0,
             settled: false,
+            body_steps: 0,
         };
         for k in 1..=sweep_steps {
             let s = (k as f64 * step_length).min(length);
@@ -311,6 +314,7 @@ impl PushSim {
             }
         }
         self.world.step();
+        outcome.body_steps += self.active.len();
         for &i in &self.active {
             let t = self.world.bodies[self.handles[i].expect("active")].translation();
             let depth = pusher.disk_penetration([t.x as f64, t.y as f64], self.radius);

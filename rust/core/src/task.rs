@@ -52,6 +52,10 @@ pub enum Invalid {
         /// The geometric reason.
         reason: push::PushInfeasible,
     },
+    /// The sweep ends before the pusher reaches its own object (it would stop at the
+    /// robot base first), so the push would move nothing it was meant to.
+    #[error("the sweep of object {0} stops before reaching it")]
+    SweepMissesObject(usize),
     /// The arm cannot execute it.
     #[error("object {object}: {reason}")]
     Infeasible {
@@ -200,6 +204,14 @@ pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
         .map(|(i, &p)| dist(p, scene.goal_of(i)))
         .sum()
 }
+
+/// Spacing of the fallback grid of place points (m).
+const PLACEMENT_GRID: f64 = 0.005;
+/// Free grid points tried for reachability before a pick is declared infeasible.
+const PLACEMENT_GRID_TRIES: usize = 64;
+
+/// How far past first contact a sweep must carry its object to count (m).
+const CONTACT_MARGIN: f64 = 0.005;
 
 /// Margin around the table in the observation bounds (m).
 const OBS_MARGIN: f64 = 0.5;
@@ -411,24 +423,49 @@ impl Task {
         let seed = mix(self.state.episode_seed ^ mix(((self.state.steps as u64) << 32) | i as u64));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let radius = cfg.scene.goal_radius;
+        let free = |q: [f64; 2]| {
+            s.positions
+                .iter()
+                .enumerate()
+                .all(|(j, &p)| j == i || dist(p, q) >= clearance)
+                && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r
+                && on_table(&cfg.scene, q)
+        };
         let mut unreachable = None;
+        let mut try_place = |q: [f64; 2]| match self.model.timing.pick(s.positions[i], q) {
+            Ok(timing) => Some(Plan::Pick { place: q, timing }),
+            // A free point the arm cannot reach (near the base, say) is not the end: the
+            // next free point may be reachable.
+            Err(reason) => {
+                unreachable = Some(reason);
+                None
+            }
+        };
         for _ in 0..cfg.pick.placement_attempts {
             // Uniform in the disk: the square root keeps the density even.
             let rho = radius * rng.random::<f64>().sqrt();
             let phi = std::f64::consts::TAU * rng.random::<f64>();
             let q = [goal[0] + rho * phi.cos(), goal[1] + rho * phi.sin()];
-            let free = s
-                .positions
-                .iter()
-                .enumerate()
-                .all(|(j, &p)| j == i || dist(p, q) >= clearance);
-            if free && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r && on_table(&cfg.scene, q) {
-                // A free point the arm cannot reach (near the base, say) is not the end:
-                // the next free point may be reachable.
-                match self.model.timing.pick(s.positions[i], q) {
-                    Ok(timing) => return Ok(Plan::Pick { place: q, timing }),
-                    Err(reason) => unreachable = Some(reason),
+            if free(q) {
+                if let Some(plan) = try_place(q) {
+                    return Ok(plan);
                 }
+            }
+        }
+        // A crowded goal can have free room that random draws keep missing: scan a grid.
+        let step = PLACEMENT_GRID;
+        let cells = (radius / step).floor() as i64;
+        let mut grid: Vec<[f64; 2]> = (-cells..=cells)
+            .flat_map(|a| (-cells..=cells).map(move |b| [a as f64 * step, b as f64 * step]))
+            .filter(|o| o[0].hypot(o[1]) <= radius)
+            .map(|o| [goal[0] + o[0], goal[1] + o[1]])
+            .filter(|&q| free(q))
+            .collect();
+        for k in 0..grid.len().min(PLACEMENT_GRID_TRIES) {
+            let pick = rng.random_range(k..grid.len());
+            grid.swap(k, pick);
+            if let Some(plan) = try_place(grid[k]) {
+                return Ok(plan);
             }
         }
         Err(match unreachable {
@@ -449,6 +486,12 @@ impl Task {
             &cfg.push,
         )
         .map_err(|reason| Invalid::NoSweep { object: i, reason })?;
+        let p = s.positions[i];
+        let reach = (p[0] - sweep.start[0]) * sweep.dir[0] + (p[1] - sweep.start[1]) * sweep.dir[1]
+            - (0.5 * cfg.push.pusher_width + cfg.scene.object_radius);
+        if sweep.length() <= reach + CONTACT_MARGIN {
+            return Err(Invalid::SweepMissesObject(i));
+        }
         let timing = self
             .model
             .timing

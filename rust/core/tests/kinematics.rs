@@ -264,6 +264,9 @@ fn exact_singularities_still_solve() {
         [0.3, -1.0, 1.5, -0.5, PI, 0.7],   // wrist, flipped
         [0.3, -1.0, 0.0, -0.5, 1.0, 0.7],  // elbow straight
         [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0], // arm straight up, wrist singular
+        // Wrist singular with the elbow nearly straight: q6 = 0 would put the wrist out of
+        // reach, so the free q6 must be chosen within the reachable arc.
+        [2.2992, -5.7475, 0.10489, 4.5284, 0.0, 0.9256],
     ] {
         let target = ur5.fk(&q);
         let solutions = ur5.ik(&target);
@@ -275,6 +278,9 @@ fn exact_singularities_still_solve() {
         // At the wrist singularity q6 is kept at the reference, so q itself comes back.
         let nearest = ur5.ik_nearest(&target, &q).unwrap();
         assert!(max_abs_diff(&nearest, &q) < 1e-6, "{q:?} -> {nearest:?}");
+        let from_zero = ur5.ik_nearest(&target, &[0.0; 6]).expect("reachable");
+        let (dp, dr) = pose_error(&ur5.fk(&from_zero), &target);
+        assert!(dp < 1e-9 && dr < 1e-9, "{q:?} -> {from_zero:?}");
     }
     // With no reference, the free q6 is 0. (At this singularity axes 2, 3, 4 and 6 are all
     // parallel, so q6 = 0 also moves q2, q3, q4: a one-parameter family, not just q4 + q6.)
@@ -287,30 +293,34 @@ fn exact_singularities_still_solve() {
     assert!(!singular.is_empty() && singular.iter().all(|s| s[5] == 0.0), "{singular:?}");
 }
 
-/// Approaching each singularity (1e-2 .. 1e-15 rad away) the branches stay exact: the FK
-/// residual bound holds, and ik_nearest keeps finding a solution next to q.
+/// Approaching the wrist and elbow singularities (1e-2 .. 1e-15 rad away) every pose still
+/// solves to the 1e-9 FK bound, including the exact-singular handling below
+/// |sin q5| = 1e-12 (where q6 must be chosen so that the arm can still reach). The
+/// recovered joints are ill-conditioned there (measured: 1e-5 rad off at 1e-8 from the
+/// wrist singularity, 1e-2 at 1e-11, for pose rounding errors of 1e-16), so closeness to q
+/// is asserted only down to 1e-6, where it is still below 1e-7 rad.
 #[test]
 fn near_singular_configurations_still_solve() {
     let ur5 = Ur5::embedded();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for k in 2..=15 {
         let eps = 10f64.powi(-k);
-        let mut worst = [0.0f64; 2];
         for _ in 0..50 {
             let mut wrist = random_q(&mut rng, &ur5);
             wrist[4] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { PI - eps };
             let mut elbow = random_q(&mut rng, &ur5);
             elbow[2] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { -eps };
-            for (kind, q) in [wrist, elbow].into_iter().enumerate() {
+            for q in [wrist, elbow] {
                 let target = ur5.fk(&q);
                 assert!(!ur5.ik(&target).is_empty(), "{q:?}");
                 let nearest = ur5.ik_nearest(&target, &q).expect("reachable");
                 let (dp, dr) = pose_error(&ur5.fk(&nearest), &target);
                 assert!(dp < 1e-9 && dr < 1e-9, "{q:?}: {dp:e} m {dr:e} rad");
-                worst[kind] = worst[kind].max(max_abs_diff(&nearest, &q));
+                if eps >= 1e-6 {
+                    assert!(max_abs_diff(&nearest, &q) < 1e-6, "{q:?} -> {nearest:?}");
+                }
             }
         }
-        println!("eps {eps:e}: wrist {:e} elbow {:e}", worst[0], worst[1]);
     }
 }
 

@@ -527,6 +527,7 @@ mod tests {
         let q = [0.3, -1.2, 1.1, -0.7, 0.9, 2.0];
         let q_flip = [0.3, -1.2, -1.1, -0.7, 0.9, 2.0];
         assert!(pose_close(&normal.fk(&q), &flipped.fk(&q_flip), 1e-12));
-        assert_eq!(flipped.ik_nearest(&flipped.fk(&q_flip), &q_flip).map(|s| s.map(|v| (v * 1e6).round())), Some(q_flip.map(|v| (v * 1e6).round())));
+        let back = flipped.ik_nearest(&flipped.fk(&q_flip), &q_flip).unwrap();
+        assert!(back.iter().zip(q_flip).all(|(a, b)| (a - b).abs() < 1e-9), "{back:?}");
     }
 }

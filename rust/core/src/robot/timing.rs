@@ -221,23 +221,38 @@ impl Timing {
         above_wp: Waypoint,
         contact_wp: Waypoint,
     ) -> Result<(Joints, Joints, f64, f64), Infeasible> {
-        let q_above = self
+        let h = self.cfg.approach_height;
+        let descend = |q_above: Joints| {
+            self.cartesian(
+                q_above,
+                |s| {
+                    let mut p = above;
+                    p.translation.vector.z -= h * s;
+                    p
+                },
+                h,
+                self.cfg.approach_samples,
+                Motion::Descend,
+                contact_wp,
+            )
+        };
+        let nearest = self
             .robot
             .ik_nearest(&above, from)
             .ok_or(Infeasible::Unreachable(above_wp))?;
-        let h = self.cfg.approach_height;
-        let (q_contact, t_descend) = self.cartesian(
-            q_above,
-            |s| {
-                let mut p = above;
-                p.translation.vector.z -= h * s;
-                p
-            },
-            h,
-            self.cfg.approach_samples,
-            Motion::Descend,
-            contact_wp,
-        )?;
+        let (q_above, (q_contact, t_descend)) = match descend(nearest) {
+            Ok(down) => (nearest, down),
+            // Near a singularity the nearest branch may flip on the way down while another
+            // branch descends smoothly: try the others, nearest first.
+            Err(first) => {
+                let mut others = self.robot.ik(&above);
+                others.sort_by(|a, b| max_abs_diff(a, from).total_cmp(&max_abs_diff(b, from)));
+                others
+                    .into_iter()
+                    .find_map(|q| descend(q).ok().map(|down| (q, down)))
+                    .ok_or(first)?
+            }
+        };
         Ok((q_above, q_contact, self.move_time(from, &q_above), t_descend))
     }
 
@@ -315,6 +330,10 @@ impl Timing {
             ],
         })
     }
+}
+
+fn max_abs_diff(a: &Joints, b: &Joints) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
 
 /// Picks the elbow-up solution: highest elbow, then highest wrist, then smallest joint angles.
