@@ -32,6 +32,11 @@ pub const ACTIVATION_GAP: f64 = 0.03;
 /// Displacement (m) past which an object counts as moved by a push.
 pub const MOVED_THRESHOLD: f64 = 1e-4;
 
+/// TEMP
+const QUIET_SPEED: f64 = 2e-4;
+/// TEMP
+const JUMP_GAP: f64 = 0.04;
+
 /// Table-friction torque on a spinning disk, as a multiple of `mu m g R`: the integral of
 /// the friction moment over a uniformly loaded disk is `(2/3) mu m g R`.
 const SPIN_FRICTION_ARM: f64 = 2.0 / 3.0;
@@ -52,6 +57,8 @@ pub struct PushOutcome {
     pub settled: bool,
     /// TEMP
     pub body_steps: usize,
+    /// Sweep steps jumped over.
+    pub skipped_steps: usize,
 }
 
 impl PushOutcome {
@@ -93,6 +100,7 @@ pub struct PushSim {
     settle_steps: usize,
     table: RigidBodyHandle,
     motor: bool,
+    jump: bool,
 }
 
 impl PushSim {
@@ -107,6 +115,13 @@ impl PushSim {
         // Recycled contacts keep their points for up to 5 cm of relative motion: far too
         // stale for 3 cm disks rolling along each other.
         params.contact_recycling = false;
+        if let Ok(v) = std::env::var("STAB") { params.num_internal_stabilization_iterations = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("PGS") { params.num_internal_pgs_iterations = v.parse().unwrap(); }
+        if std::env::var("FRICBIAS").is_ok() { params.friction_in_bias_pass = true; }
+        if std::env::var("WSJ").is_ok() { params.warmstart_joints = true; }
+        if let Ok(v) = std::env::var("PRED") { params.normalized_prediction_distance = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("CHZ") { params.contact_softness.natural_frequency = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("CZETA") { params.contact_softness.damping_ratio = v.parse().unwrap(); }
         let r = config.scene.object_radius;
         let mu_g = ph.table_friction * ph.gravity;
         let dt = ph.dt;
@@ -128,6 +143,7 @@ impl PushSim {
             settle_steps: (ph.settle_time / dt).ceil() as usize,
             table: RigidBodyHandle::invalid(),
             motor: std::env::var("MOTOR").is_ok(),
+            jump: std::env::var("JUMP").is_ok(),
         };
         sim.reset();
         sim
@@ -200,13 +216,39 @@ impl PushSim {
             moved: 0,
             settled: false,
             body_steps: 0,
+            skipped_steps: 0,
         };
-        for k in 1..=sweep_steps {
+        let mut k = 0;
+        while k < sweep_steps {
+            k += 1;
             let s = (k as f64 * step_length).min(length);
             let centre = plan.centre_at(s);
             self.activate_near(positions, PusherRect::new(centre, plan.dir, &self.push), step_length);
             self.world.bodies[self.pusher].set_next_kinematic_position(pose_at(centre));
             self.step(&mut outcome, PusherRect::new(centre, plan.dir, &self.push));
+            if self.jump && k + 2 < sweep_steps {
+                let free = self.free_travel(positions, PusherRect::new(centre, plan.dir, &self.push), speed);
+                if let Some(free) = free {
+                    // Whole steps, ending at least two steps before the sweep does.
+                    let m = ((free / step_length).floor() as usize).min(sweep_steps - k - 2);
+                    if m >= 2 {
+                        let shift = m as f64 * step_length;
+                        let to = plan.centre_at(s + shift);
+                        self.world.bodies[self.pusher].set_position(pose_at(to), true);
+                        let dv = [plan.dir[0] * shift, plan.dir[1] * shift];
+                        for &i in &self.active {
+                            let body = &mut self.world.bodies[self.handles[i].expect("active")];
+                            if (body.linvel().length() as f64) > QUIET_SPEED {
+                                let t = body.translation();
+                                body.set_translation(Vector::new(t.x + dv[0] as f32, t.y + dv[1] as f32), true);
+                            }
+                        }
+                        k += m;
+                        outcome.skipped_steps += m;
+                        outcome.sweep_steps -= m;
+                    }
+                }
+            }
         }
         let end = PusherRect::new(plan.end, plan.dir, &self.push);
         while self.max_speed() >= self.settle_speed {
@@ -322,6 +364,66 @@ impl PushSim {
         }
     }
 
+    /// If the world is quiet — every body in it either at rest or riding rigidly with the
+    /// pusher at `speed` along its direction, none spinning — how far the pusher and its
+    /// riders can move before one of them comes within [`JUMP_GAP`] of something at rest.
+    fn free_travel(&self, positions: &[[f64; 2]], pusher: PusherRect, speed: f64) -> Option<f64> {
+        let d = pusher.dir;
+        let r = self.radius;
+        let mut free = f64::INFINITY;
+        // Riders, then the resting bodies, each as a disk: (centre, radius, moving).
+        let mut riders = 0usize;
+        for &i in &self.active {
+            let body = &self.world.bodies[self.handles[i].expect("active")];
+            let v = body.linvel();
+            let (vx, vy) = (v.x as f64, v.y as f64);
+            if body.angvel().abs() as f64 * r > QUIET_SPEED {
+                if std::env::var("DBG").is_ok() { eprintln!("  body {i} spins {}", body.angvel()); }
+                return None;
+            }
+            let rest = vx.hypot(vy) <= QUIET_SPEED;
+            let ride = (vx - speed * d[0]).hypot(vy - speed * d[1]) <= QUIET_SPEED;
+            if !rest && !ride {
+                if std::env::var("DBG").is_ok() {
+                    eprintln!("  body {i} v=({vx:.5},{vy:.5}) w={:.4} ride_dev={:.2e}", body.angvel(), (vx - speed * d[0]).hypot(vy - speed * d[1]));
+                }
+                return None;
+            }
+            if ride {
+                riders |= 1 << i;
+            }
+        }
+        let centre_of = |j: usize| -> [f64; 2] {
+            match self.handles[j] {
+                Some(h) => {
+                    let t = self.world.bodies[h].translation();
+                    [t.x as f64, t.y as f64]
+                }
+                None => positions[j],
+            }
+        };
+        for j in 0..positions.len() {
+            if riders >> j & 1 == 1 {
+                continue;
+            }
+            let q = centre_of(j);
+            if let Some(s) = pusher.travel_until_within(q, r + JUMP_GAP) {
+                free = free.min(s);
+            }
+            for i in 0..positions.len() {
+                if riders >> i & 1 == 1 {
+                    free = free.min(disk_travel(centre_of(i), q, d, 2.0 * r + JUMP_GAP));
+                }
+            }
+        }
+        for i in 0..positions.len() {
+            if riders >> i & 1 == 1 {
+                free = free.min(disk_travel(centre_of(i), [0.0, 0.0], d, r + self.base_radius + JUMP_GAP));
+            }
+        }
+        Some(free)
+    }
+
     /// Largest speed in the world, counting a disk's spin as its rim speed (m/s).
     fn max_speed(&self) -> f64 {
         self.active
@@ -333,6 +435,22 @@ impl PushSim {
             })
             .fold(0.0, f64::max)
     }
+}
+
+/// How far a point at `p` moving along the unit vector `d` travels before it comes within
+/// `reach` of `q` (0 if it already is, infinite if it never does).
+fn disk_travel(p: [f64; 2], q: [f64; 2], d: [f64; 2], reach: f64) -> f64 {
+    let w = [q[0] - p[0], q[1] - p[1]];
+    let along = w[0] * d[0] + w[1] * d[1];
+    let across2 = w[0] * w[0] + w[1] * w[1] - along * along;
+    let dist2 = w[0] * w[0] + w[1] * w[1];
+    if dist2 <= reach * reach {
+        return 0.0;
+    }
+    if along <= 0.0 || across2 >= reach * reach {
+        return f64::INFINITY;
+    }
+    along - (reach * reach - across2).sqrt()
 }
 
 fn to_vec(p: [f64; 2]) -> Vector {

@@ -41,6 +41,11 @@ pub enum PlannerKind {
     },
 }
 
+/// Lookahead cost of ending in failure (s): more than any real completion time.
+const FAILURE_COST: f64 = 1e6;
+/// Lookahead cost of each object left with no valid action (s).
+const STRANDED_COST: f64 = 1e4;
+
 /// Why a planner could not be built or asked.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlannerError {
@@ -229,7 +234,7 @@ impl Planner {
                         }
                         crate::task::Status::Success => consider(&mut best, cost, first),
                         // Failures are never chosen while anything else is possible.
-                        _ => consider(&mut best, cost + 1e6, first),
+                        _ => consider(&mut best, cost + FAILURE_COST, first),
                     }
                 }
             }
@@ -243,7 +248,10 @@ impl Planner {
         for (first, state, spent) in &frontier {
             if let Some(first) = first {
                 self.task.set_state(state.clone());
-                consider(&mut best, spent + estimate(&self.task), *first);
+                // An object no action can move any more (pushed against the base, say)
+                // dooms the episode, however cheap the way there.
+                let stranded = self.task.stranded_count() as f64 * STRANDED_COST;
+                consider(&mut best, spent + estimate(&self.task) + stranded, *first);
             }
         }
         self.task.set_state(root);

@@ -205,6 +205,10 @@ pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
+/// Place points stay this far inside the goal circle, so rounding never leaves a placed
+/// object a hair outside it (m).
+const PLACE_INSET: f64 = 1e-6;
+
 /// Spacing of the fallback grid of place points (m).
 const PLACEMENT_GRID: f64 = 0.005;
 /// Free grid points tried for reachability before a pick is declared infeasible.
@@ -443,7 +447,7 @@ impl Task {
         };
         for _ in 0..cfg.pick.placement_attempts {
             // Uniform in the disk: the square root keeps the density even.
-            let rho = radius * rng.random::<f64>().sqrt();
+            let rho = (radius - PLACE_INSET) * rng.random::<f64>().sqrt();
             let phi = std::f64::consts::TAU * rng.random::<f64>();
             let q = [goal[0] + rho * phi.cos(), goal[1] + rho * phi.sin()];
             if free(q) {
@@ -457,7 +461,7 @@ impl Task {
         let cells = (radius / step).floor() as i64;
         let mut grid: Vec<[f64; 2]> = (-cells..=cells)
             .flat_map(|a| (-cells..=cells).map(move |b| [a as f64 * step, b as f64 * step]))
-            .filter(|o| o[0].hypot(o[1]) <= radius)
+            .filter(|o| o[0].hypot(o[1]) <= radius - PLACE_INSET)
             .map(|o| [goal[0] + o[0], goal[1] + o[1]])
             .filter(|&q| free(q))
             .collect();
@@ -498,6 +502,18 @@ impl Task {
             .push(sweep.start, sweep.end)
             .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
         Ok(Plan::Push { sweep, timing })
+    }
+
+    /// Unsorted objects that neither a pick nor a push can move now.
+    pub fn stranded_count(&mut self) -> usize {
+        (0..self.state.scene.len())
+            .filter(|&i| {
+                !self.is_sorted(i)
+                    && [ActionKind::Pick, ActionKind::Push]
+                        .into_iter()
+                        .all(|kind| self.plan(Action { kind, object: i }).is_err())
+            })
+            .count()
     }
 
     /// The action mask: `true` where the action is valid now.

@@ -465,3 +465,14 @@ fn a_flipped_base_still_validates() {
     let nearest = ur5.ik_nearest(&target, &q).unwrap();
     assert!(max_abs_diff(&nearest, &q) < 1e-9, "{nearest:?}");
 }
+fn perf_work() -> (Ur5, Vec<Joints>, Vec<Isometry3<f64>>) {
+    let ur5 = Ur5::embedded();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let qs: Vec<Joints> = (0..1024).map(|_| random_q(&mut rng, &ur5)).collect();
+    let poses = qs.iter().map(|q| ur5.fk(q)).collect();
+    (ur5, qs, poses)
+}
+#[test] #[ignore] fn perf_fk() { let (u, qs, _) = perf_work(); let mut acc = 0.0; for k in 0..2_000_000 { acc += u.fk(std::hint::black_box(&qs[k % 1024])).translation.x; } println!("{acc}"); }
+#[test] #[ignore] fn perf_ik() { let (u, _, ps) = perf_work(); let mut acc = 0; for k in 0..200_000 { acc += u.ik_solutions(std::hint::black_box(&ps[k % 1024])).len(); } println!("{acc}"); }
+#[test] #[ignore] fn perf_nearest() { let (u, qs, ps) = perf_work(); let mut acc = 0.0; for k in 0..200_000 { let i = k % 1024; acc += u.ik_nearest(std::hint::black_box(&ps[i]), &qs[i].map(|v| v + 0.01)).unwrap()[0]; } println!("{acc}"); }
+#[test] #[ignore] fn perf_base() { let (u, qs, ps) = perf_work(); let mut acc = 0.0; acc += qs[0][0] + ps[0].translation.x; let _ = u; println!("{acc}"); }

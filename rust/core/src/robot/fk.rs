@@ -1,19 +1,21 @@
 //! Forward kinematics of a URDF chain: the product of joint origins and of rotations about
 //! the joint axes.
 
-use nalgebra::{Isometry3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Quaternion, Unit, UnitQuaternion, Vector3};
 
 use super::urdf::Chain;
 use super::{Joints, RobotError};
+use std::f64::consts::PI;
 
 /// A [`Chain`] with exactly six revolute joints, precomputed for fast forward kinematics:
-/// runs of fixed transforms are folded into one isometry per gap between joints.
+/// runs of fixed transforms are folded into one isometry per gap between joints, and each
+/// joint frame is turned so that its axis is its z axis (a rotation about z is the cheapest
+/// quaternion product).
 #[derive(Debug, Clone)]
 pub struct FkChain {
-    /// `fixed[0]`: base to joint 1's frame; `fixed[i]`: joint i's (rotated) frame to joint
-    /// i+1's; `fixed[6]`: joint 6's frame to the tip.
+    /// `fixed[0]`: base to joint 1's (z-aligned) frame; `fixed[i]`: joint i's rotated frame
+    /// to joint i+1's; `fixed[6]`: joint 6's rotated frame to the tip.
     fixed: [Isometry3<f64>; 7],
-    axes: [Unit<Vector3<f64>>; 6],
     chain: Chain,
 }
 
@@ -29,16 +31,19 @@ impl FkChain {
             )));
         }
         let mut fixed = [Isometry3::identity(); 7];
-        let mut axes = [Vector3::z_axis(); 6];
         let mut k = 0;
         for joint in &chain.joints {
             fixed[k] *= joint.origin;
             if let Some(rev) = &joint.revolute {
-                axes[k] = rev.axis;
+                // Rot(axis, q) = C Rz(q) C^-1 with C turning z onto the axis.
+                let c = UnitQuaternion::rotation_between_axis(&Vector3::z_axis(), &rev.axis)
+                    .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI));
+                fixed[k] *= c;
+                fixed[k + 1] = c.inverse() * fixed[k + 1];
                 k += 1;
             }
         }
-        Ok(FkChain { fixed, axes, chain })
+        Ok(FkChain { fixed, chain })
     }
 
     /// The chain this was built from.
@@ -50,7 +55,7 @@ impl FkChain {
     pub fn tool(&self, q: &Joints) -> Isometry3<f64> {
         let mut t = self.fixed[0];
         for i in 0..6 {
-            t *= UnitQuaternion::from_axis_angle(&self.axes[i], q[i]);
+            rotate_z(&mut t, q[i]);
             t *= self.fixed[i + 1];
         }
         t
@@ -62,8 +67,8 @@ impl FkChain {
         let mut t = Isometry3::identity();
         for i in 0..6 {
             t *= self.fixed[i];
-            lines[i] = (t.translation.vector, t.rotation * self.axes[i]);
-            t *= UnitQuaternion::from_axis_angle(&self.axes[i], q[i]);
+            lines[i] = (t.translation.vector, t.rotation * Vector3::z_axis());
+            rotate_z(&mut t, q[i]);
         }
         lines
     }
@@ -84,4 +89,17 @@ impl FkChain {
         }
         out
     }
+}
+
+/// `t = t * Rz(angle)`: the quaternion product with (cos, 0, 0, sin) of the half angle.
+fn rotate_z(t: &mut Isometry3<f64>, angle: f64) {
+    let (s, c) = (0.5 * angle).sin_cos();
+    let r = t.rotation.quaternion();
+    let (w, x, y, z) = (r.w, r.i, r.j, r.k);
+    t.rotation = UnitQuaternion::new_unchecked(Quaternion::new(
+        w * c - z * s,
+        x * c + y * s,
+        y * c - x * s,
+        z * c + w * s,
+    ));
 }

@@ -18,7 +18,7 @@
 //!   and t2 + t3 + t4; then a planar 2R problem: two solutions (elbow).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use std::f64::consts::FRAC_PI_2;
+use std::f64::consts::{FRAC_PI_2, PI};
 
 use super::fk::FkChain;
 use super::{Joints, RobotError};
@@ -386,26 +386,40 @@ impl UrGeometry {
         }
         let root = disc.max(0.0).sqrt();
         let phi = p5.y.atan2(p5.x);
-        for shoulder in [1.0, -1.0] {
-            let t1 = phi + p.d4.atan2(shoulder * root);
+        // The second branch of each pair is the first mirrored, so it reuses its atan2 (the
+        // hot spot): atan2(d4, -r) = pi - atan2(d4, r), atan2(-s, c) = -atan2(s, c), and
+        // atan2(-y, -x) = atan2(y, x) + pi.
+        let alpha = p.d4.atan2(root);
+        for t1 in [phi + alpha, phi + PI - alpha] {
             let (s1, c1) = t1.sin_cos();
             let z1 = Vector3::new(s1, -c1, 0.0);
             let x1 = Vector3::new(c1, s1, 0.0);
             let (nz, oz, az) = (n.dot(&z1), o.dot(&z1), a.dot(&z1));
             let s5_abs = (nz * nz + oz * oz).sqrt();
+            let t5_up = s5_abs.atan2(az);
             // Joint 2's origin is (0, 0, d1); axis 2 is z1, so the arm plane is (x1, base z).
             let arm_point = p5 - z1 * p.d4 - Vector3::new(0.0, 0.0, p.d1);
-            let singular_t6 = (s5_abs < WRIST_SINGULAR).then(|| {
+            let singular = s5_abs < WRIST_SINGULAR;
+            let t6_up = if singular {
                 let preferred = p.sign[5] * q6_free + p.offset[5];
                 self.singular_theta6(&n, &o, &arm_point, &x1, preferred)
-            });
-            for wrist in [1.0, -1.0] {
-                let t5 = (wrist * s5_abs).atan2(az);
-                let t6 = singular_t6.unwrap_or_else(|| (-wrist * oz).atan2(wrist * nz));
-                let (s6, c6) = t6.sin_cos();
-                let z4 = -(n * s6 + o * c6);
-                let x4 = z1.cross(&z4);
-                let t234 = x4.z.atan2(x4.dot(&x1)); // y1 = base z
+            } else {
+                (-oz).atan2(nz)
+            };
+            let (s6, c6) = t6_up.sin_cos();
+            let z4_up = -(n * s6 + o * c6);
+            let x4_up = z1.cross(&z4_up);
+            let t234_up = x4_up.z.atan2(x4_up.dot(&x1)); // y1 = base z
+            for wrist_up in [true, false] {
+                // Flipping the wrist turns theta6, hence frame 4, by pi (not when singular:
+                // theta6 is chosen, the same for both).
+                let flip = !wrist_up && !singular;
+                let t5 = if wrist_up { t5_up } else { -t5_up };
+                let (t6, z4, t234) = if flip {
+                    (t6_up + PI, -z4_up, t234_up + PI)
+                } else {
+                    (t6_up, z4_up, t234_up)
+                };
                 // Wrist-1 point, relative to joint 2, in the arm plane.
                 let w = arm_point - z4 * p.d5;
                 let (x, y) = (w.dot(&x1), w.z);
@@ -415,10 +429,12 @@ impl UrGeometry {
                 }
                 let c3 = c3.clamp(-1.0, 1.0);
                 let s3_abs = (1.0 - c3 * c3).sqrt();
+                let t3_up = s3_abs.atan2(c3);
                 for elbow in [1.0, -1.0] {
-                    let s3 = elbow * s3_abs;
-                    let t3 = s3.atan2(c3);
-                    let t2 = y.atan2(x) - (p.a3 * s3).atan2(p.a2 + p.a3 * c3);
+                    let (s3, t3) = (elbow * s3_abs, elbow * t3_up);
+                    // t2 = arg(x + iy) - arg(a2 + a3 e^(i t3)), as one atan2.
+                    let (re, im) = (p.a2 + p.a3 * c3, p.a3 * s3);
+                    let t2 = (y * re - x * im).atan2(x * re + y * im);
                     let theta = [t1, t2, t3, t234 - t2 - t3, t5, t6];
                     out.push(std::array::from_fn(|i| {
                         p.sign[i] * (theta[i] - p.offset[i])
@@ -455,7 +471,7 @@ impl UrGeometry {
         let mut psi = a.atan2(b);
         if span < 0.0 {
             span = -span;
-            psi += std::f64::consts::PI;
+            psi += PI;
         }
         let (l2, l3) = (p.a2.abs(), p.a3.abs());
         let (r_min_sq, r_max_sq) = ((l2 - l3).powi(2), (l2 + l3).powi(2));

@@ -264,7 +264,7 @@ const SAME_SOLUTION: f64 = 1e-9;
 
 /// The value of `q + 2 pi k` within `[lo, hi]` nearest `toward`, if any (NaN gives `None`).
 fn wrap_near(q: f64, toward: f64, lo: f64, hi: f64) -> Option<f64> {
-    use std::f64::consts::TAU;
+    use std::f64::consts::{PI, TAU};
     let fit = |c: f64| {
         if c >= lo - LIMIT_SLACK && c <= hi + LIMIT_SLACK {
             Some(c.clamp(lo, hi))
@@ -272,6 +272,9 @@ fn wrap_near(q: f64, toward: f64, lo: f64, hi: f64) -> Option<f64> {
             None
         }
     };
+    if q >= lo && q <= hi && (q - toward).abs() <= PI {
+        return Some(q); // the common case, no rounding needed: no other value is nearer
+    }
     let c = q + TAU * ((toward - q) / TAU).round();
     // |c - toward| is convex in k: if the nearest is out of range, the best is the one
     // just inside the violated limit.
@@ -293,11 +296,12 @@ fn distance(a: &Joints, b: &Joints) -> (f64, f64) {
 }
 
 /// Same configuration: every joint equal modulo 2 pi (q5 = pi and -pi are one pose).
+/// Joints wrapped toward 0 differ by less than 4 pi, so three multiples suffice.
 fn same(a: &Joints, b: &Joints) -> bool {
     use std::f64::consts::TAU;
     a.iter().zip(b).all(|(x, y)| {
-        let d = (x - y).rem_euclid(TAU);
-        d.min(TAU - d) < SAME_SOLUTION
+        let d = (x - y).abs();
+        d < SAME_SOLUTION || (d - TAU).abs() < SAME_SOLUTION || (d - 2.0 * TAU).abs() < SAME_SOLUTION
     })
 }
 
