@@ -55,3 +55,10 @@ def test_bad_settings_fail_naming_the_key(tmp_path: Path) -> None:
     path.write_text("n_min = 5\nn_max = 3\n")
     with pytest.raises(ValueError, match="n_min"):
         Settings.from_toml(path)
+
+
+def test_shipped_settings_files_are_valid() -> None:
+    root = Path(__file__).resolve().parents[1] / "configs" / "experiments"
+    assert Settings.from_toml(root / "default.toml") == Settings()
+    paper = Settings.from_toml(root / "paper_scale.toml")
+    assert paper.scenes == 100 and paper.methods == Settings().methods

@@ -48,7 +48,7 @@ class Settings:
 
     n_min: int = 3
     n_max: int = 10
-    scenes: int = 10
+    scenes: int = 30
     seed: int = 0
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     lookahead_depth: int = 2
@@ -223,7 +223,9 @@ def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console
     """The results on the terminal: per object count, each method's mean completion time with
     its 95 % CI, and its reduction against pick&place on the same scenes."""
     counts = sorted({r["n"] for r in rows})
-    table = Table(title="task completion time (s): mean [95% CI] (reduction vs pick&place)")
+    table = Table(
+        title="task completion time (s): mean ± 95% CI half-width (reduction vs pick&place)"
+    )
     table.add_column("n", justify="right")
     for method in methods:
         table.add_column(method, justify="right")

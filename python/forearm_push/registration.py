@@ -19,5 +19,6 @@ def register_envs() -> None:
     gym.register(
         id=SORT_V0,
         entry_point="forearm_push.envs.sort:ForearmPushSortEnv",
+        vector_entry_point="forearm_push.vector:SortVectorEnv",
         max_episode_steps=max_steps,
     )

@@ -140,12 +140,16 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[ObsType, dict[str, Any]]:
         super().reset(seed=seed)
-        core_seed = int(self.np_random.integers(0, 2**63))
+        # The core's seed stream starts from np_random on a seeded (or the first) reset and
+        # runs on by itself after that, so the batch env can replay it exactly.
+        stream = None
+        if seed is not None or not self._started:
+            stream = stream_seed(self.np_random)
         scene = (options or {}).get("scene")
         if scene is None:
-            self._core.reset(core_seed)
+            self._core.reset(stream)
         else:
-            self._core.reset_to(*_scene_arrays(scene), core_seed)
+            self._core.reset_to(*_scene_arrays(scene), stream)
         self._started = True
         return self._core.obs(), self._info()
 
@@ -216,6 +220,11 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
             "is_success": self._core.termination == "success",
             "termination": self._core.termination,
         }
+
+
+def stream_seed(np_random: np.random.Generator) -> int:
+    """The core's seed stream seed, drawn from a Gymnasium ``np_random``."""
+    return int(np_random.integers(0, 2**63))
 
 
 def _scene_arrays(

@@ -20,7 +20,7 @@ fn model(n: usize) -> Arc<Model> {
 fn task(n: usize) -> Task {
     let mut task = Task::new(model(n));
     for seed in 0.. {
-        task.reset(seed).unwrap();
+        task.reset(Some(seed)).unwrap();
         let masks = task.action_masks();
         if masks[0] && masks[task.slots()] {
             return task;

@@ -2,10 +2,12 @@
 //! physics, the sorting task and its planners. Knows nothing of Python.
 #![warn(missing_docs)]
 
+pub mod batch;
 pub mod config;
 pub mod physics;
 pub mod planner;
 pub mod push;
+pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod task;

@@ -3,49 +3,78 @@
 //! Top-down, zero gravity. The objects are dynamic disks, the robot base a fixed disk at
 //! the origin, and the pusher a kinematic position-based cuboid moved along the planned
 //! sweep ([`crate::push::PushPlan`]) at a constant speed, then held at the sweep's end while
-//! the world settles. Table friction is Coulomb friction applied explicitly each step.
+//! the world settles.
+//!
+//! # Table friction
+//!
+//! Coulomb friction between each disk and the table is a joint from a fixed table body to
+//! the disk with three velocity motors (target 0, rigid) whose forces are capped at
+//! `mu m g` along x and y and `(2/3) mu m g R` about the spin axis (the friction moment of a
+//! uniformly loaded disk). Being solved with the contacts, it is true *static* friction: a
+//! disk pressed by less than `mu m g` stays put. An explicit force opposing last step's
+//! velocity cannot do that — a pressed disk starts every step from rest with no friction
+//! and creeps at a speed proportional to the step, which made pushes of several disks
+//! depend on the step by centimetres. The per-axis cap is a square, not a circle: a disk
+//! sliding diagonally feels up to `sqrt 2` times too much friction (only the first
+//! millimetre after contact ends, since a released disk stops within 1.3 mm).
 //!
 //! # Speed
 //!
-//! A body is only put into the world once something can reach it: the pusher comes within
-//! [`ACTIVATION_GAP`] of it, or a body already in the world does (with its possible travel
-//! over the next step added). Until then it stands exactly where it was, which is what the
-//! physics says of an object nothing touches: at rest, and held by static table friction.
-//! Nothing sleeps (a sleeping body the kinematic pusher fails to wake gets thrown), so
-//! what is in the world is simulated every step.
+//! Only what can move is simulated:
+//! * an object enters the world when the pusher, or a moving body, comes within
+//!   [`ACTIVATION_GAP`] (plus what it can travel in a step) of it; until then it stands
+//!   where it is, which is what the physics says of an object nothing touches;
+//! * a body at rest with nothing moving within [`DEACTIVATION_GAP`] leaves the world again,
+//!   keeping its place;
+//! * when every body in the world is at rest or rides rigidly with the pusher (same
+//!   velocity, no spin), the state is an equilibrium in the pusher's frame until the pusher
+//!   or a rider comes near something else, so the sweep jumps ahead to that point by whole
+//!   steps instead of stepping through it.
+//!
+//! Nothing uses rapier's sleeping (a sleeping body the kinematic pusher fails to wake gets
+//! thrown), so what is in the world is simulated every step.
 //!
 //! # Determinism
 //!
 //! Every push starts from a freshly built world (the pipeline's scratch buffers aside),
-//! bodies are inserted in a fixed order, and nothing depends on time or hash order, so the
-//! same inputs give bit-identical outputs, on a reused [`PushSim`] or a new one.
+//! bodies enter and leave in a fixed order, and nothing depends on time or hash order, so
+//! the same inputs give bit-identical outputs, on a reused [`PushSim`] or a new one.
 
 use crate::config::{Config, PushConfig};
 use crate::push::{PushPlan, PusherRect};
 use rapier2d::prelude::*;
 
 /// Gap (m) between the pusher or a moving body and an object outside the world at which
-/// the object is put in: a margin above rapier's contact prediction distance, so the
-/// contact is there, speculatively, before the two can touch.
-pub const ACTIVATION_GAP: f64 = 0.03;
+/// the object is put in: above rapier's contact prediction distance (2 cm), so the contact
+/// exists, speculatively, before the two can touch.
+pub const ACTIVATION_GAP: f64 = 0.025;
+
+/// Gap (m) from anything moving beyond which a body at rest leaves the world (larger than
+/// [`ACTIVATION_GAP`], so bodies don't flicker in and out).
+pub const DEACTIVATION_GAP: f64 = 0.035;
+
+/// Speed (m/s, a disk's spin counted as its rim speed) under which a body counts as at
+/// rest, or as riding with the pusher when it is its speed difference to the pusher.
+pub const QUIET_SPEED: f64 = 2e-4;
 
 /// Displacement (m) past which an object counts as moved by a push.
 pub const MOVED_THRESHOLD: f64 = 1e-4;
 
-/// TEMP
-const QUIET_SPEED: f64 = 2e-4;
-/// TEMP
-const JUMP_GAP: f64 = 0.04;
-
 /// Table-friction torque on a spinning disk, as a multiple of `mu m g R`: the integral of
 /// the friction moment over a uniformly loaded disk is `(2/3) mu m g R`.
 const SPIN_FRICTION_ARM: f64 = 2.0 / 3.0;
+
+/// Damping of the friction motors: large enough to make them rigid velocity constraints
+/// (their compliance `1 / (dt damping)` is then negligible), the force cap doing the rest.
+const MOTOR_DAMPING: f32 = 1e6;
 
 /// What a simulated push did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PushOutcome {
     /// Physics steps of the sweep.
     pub sweep_steps: usize,
+    /// Sweep steps jumped over in equilibrium (see the module docs).
+    pub skipped_steps: usize,
     /// Physics steps of the settling phase after the sweep.
     pub settle_steps: usize,
     /// Deepest overlap seen between the pusher and any object, after any step (m, exact
@@ -57,8 +86,6 @@ pub struct PushOutcome {
     pub settled: bool,
     /// TEMP
     pub body_steps: usize,
-    /// Sweep steps jumped over.
-    pub skipped_steps: usize,
 }
 
 impl PushOutcome {
@@ -82,9 +109,13 @@ impl PushOutcome {
 pub struct PushSim {
     world: PhysicsWorld,
     pusher: RigidBodyHandle,
-    /// The rapier body of each object, once it is in the world.
+    /// The fixed body the friction joints hold on to.
+    table: RigidBodyHandle,
+    /// The rapier body of each object while it is in the world.
     handles: Vec<Option<RigidBodyHandle>>,
-    /// Indices of the objects in the world, in insertion order.
+    /// Where each object stands while it is out of the world.
+    rest: Vec<[f64; 2]>,
+    /// The objects in the world, in the order they entered.
     active: Vec<usize>,
     push: PushConfig,
     radius: f64,
@@ -92,14 +123,12 @@ pub struct PushSim {
     base_radius: f64,
     friction: f32,
     restitution: f32,
-    /// Table-friction deceleration `mu g` (m/s^2).
-    table_decel: f64,
-    /// Table-friction angular deceleration of a disk (rad/s^2).
-    spin_decel: f64,
+    /// Table-friction force cap `mu m g` (N).
+    friction_force: f32,
+    /// Table-friction torque cap (N m).
+    friction_torque: f32,
     settle_speed: f64,
-    settle_steps: usize,
-    table: RigidBodyHandle,
-    motor: bool,
+    max_settle_steps: usize,
     jump: bool,
 }
 
@@ -123,34 +152,33 @@ impl PushSim {
         if let Ok(v) = std::env::var("CHZ") { params.contact_softness.natural_frequency = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("CZETA") { params.contact_softness.damping_ratio = v.parse().unwrap(); }
         let r = config.scene.object_radius;
-        let mu_g = ph.table_friction * ph.gravity;
-        let dt = ph.dt;
+        let m = config.scene.object_mass;
+        let friction_force = ph.table_friction * m * ph.gravity;
         let mut sim = PushSim {
             world,
             pusher: RigidBodyHandle::invalid(),
+            table: RigidBodyHandle::invalid(),
             handles: Vec::new(),
+            rest: Vec::new(),
             active: Vec::new(),
             push: config.push.clone(),
             radius: r,
-            mass: config.scene.object_mass,
+            mass: m,
             base_radius: config.robot.base_radius,
             friction: ph.friction as f32,
             restitution: ph.restitution as f32,
-            table_decel: mu_g,
-            // torque (2/3) mu m g R over inertia m R^2 / 2.
-            spin_decel: SPIN_FRICTION_ARM * mu_g * r / (0.5 * r * r),
+            friction_force: friction_force as f32,
+            friction_torque: (SPIN_FRICTION_ARM * friction_force * r) as f32,
             settle_speed: ph.settle_speed,
-            settle_steps: (ph.settle_time / dt).ceil() as usize,
-            table: RigidBodyHandle::invalid(),
-            motor: std::env::var("MOTOR").is_ok(),
-            jump: std::env::var("JUMP").is_ok(),
+            max_settle_steps: (ph.settle_time / ph.dt).ceil() as usize,
+            jump: std::env::var("NOJUMP").is_err(),
         };
         sim.reset();
         sim
     }
 
-    /// Rebuilds the world with only the base and the pusher, keeping the pipeline's
-    /// scratch memory.
+    /// Rebuilds the world with only the base, the table and the pusher, keeping the
+    /// pipeline's scratch memory.
     fn reset(&mut self) {
         let w = &mut self.world;
         w.islands = IslandManager::new();
@@ -167,6 +195,7 @@ impl PushSim {
                 .friction(self.friction)
                 .restitution(self.restitution),
         );
+        self.table = w.insert_body(RigidBodyBuilder::fixed());
         let (pusher, _) = w.insert(
             RigidBodyBuilder::kinematic_position_based().can_sleep(false),
             ColliderBuilder::cuboid(
@@ -177,7 +206,6 @@ impl PushSim {
             .restitution(self.restitution),
         );
         self.pusher = pusher;
-        self.table = w.insert_body(RigidBodyBuilder::fixed());
         self.handles.clear();
         self.active.clear();
     }
@@ -198,228 +226,230 @@ impl PushSim {
         assert!(speed > 0.0, "the pusher speed must be positive");
         self.reset();
         self.handles.resize(positions.len(), None);
-        out.clear();
-        out.extend_from_slice(positions);
+        self.rest.clear();
+        self.rest.extend_from_slice(positions);
 
         let dt = self.world.integration_parameters.dt as f64;
         let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
-        let pose_at = |c: [f64; 2]| Pose::new(to_vec(c), angle);
-        self.world.bodies[self.pusher].set_position(pose_at(plan.start), true);
+        let pose_at = |s: f64| Pose::new(to_vec(plan.centre_at(s)), angle);
+        let push = self.push.clone();
+        let rect_at = |s: f64| PusherRect::new(plan.centre_at(s), plan.dir, &push);
+        self.world.bodies[self.pusher].set_position(pose_at(0.0), true);
 
         let length = plan.length();
         let step_length = speed * dt;
-        let sweep_steps = (length / step_length).ceil() as usize;
+        let steps = (length / step_length).ceil() as usize;
         let mut outcome = PushOutcome {
-            sweep_steps,
+            sweep_steps: 0,
+            skipped_steps: 0,
             settle_steps: 0,
             max_penetration: 0.0,
             moved: 0,
             settled: false,
             body_steps: 0,
-            skipped_steps: 0,
         };
         let mut k = 0;
-        while k < sweep_steps {
+        while k < steps {
             k += 1;
             let s = (k as f64 * step_length).min(length);
-            let centre = plan.centre_at(s);
-            self.activate_near(positions, PusherRect::new(centre, plan.dir, &self.push), step_length);
-            self.world.bodies[self.pusher].set_next_kinematic_position(pose_at(centre));
-            self.step(&mut outcome, PusherRect::new(centre, plan.dir, &self.push));
-            if self.jump && k + 2 < sweep_steps {
-                let free = self.free_travel(positions, PusherRect::new(centre, plan.dir, &self.push), speed);
-                if let Some(free) = free {
-                    // Whole steps, ending at least two steps before the sweep does.
-                    let m = ((free / step_length).floor() as usize).min(sweep_steps - k - 2);
-                    if m >= 2 {
-                        let shift = m as f64 * step_length;
-                        let to = plan.centre_at(s + shift);
-                        self.world.bodies[self.pusher].set_position(pose_at(to), true);
-                        let dv = [plan.dir[0] * shift, plan.dir[1] * shift];
-                        for &i in &self.active {
-                            let body = &mut self.world.bodies[self.handles[i].expect("active")];
-                            if (body.linvel().length() as f64) > QUIET_SPEED {
-                                let t = body.translation();
-                                body.set_translation(Vector::new(t.x + dv[0] as f32, t.y + dv[1] as f32), true);
-                            }
-                        }
-                        k += m;
-                        outcome.skipped_steps += m;
-                        outcome.sweep_steps -= m;
-                    }
+            self.advance(pose_at(s), rect_at(s), step_length, &mut outcome);
+            outcome.sweep_steps += 1;
+            // Jump whole steps, stopping two steps short of the end, where riders let go.
+            if !self.jump || k + 2 >= steps {
+                continue;
+            }
+            let Some(free) = self.free_travel(rect_at(s), speed) else {
+                continue;
+            };
+            let jump = ((free / step_length).floor() as usize).min(steps - 2 - k);
+            if jump < 2 {
+                if std::env::var("DBG").is_ok() { eprintln!("Q free={free:.4}"); }
+                continue;
+            }
+            let shift = jump as f64 * step_length;
+            let [dx, dy] = [(plan.dir[0] * shift) as f32, (plan.dir[1] * shift) as f32];
+            self.world.bodies[self.pusher].set_position(pose_at(s + shift), true);
+            for &i in &self.active {
+                let body = &mut self.world.bodies[self.handles[i].expect("in the world")];
+                if !is_at_rest(body, self.radius) {
+                    let t = body.translation();
+                    body.set_translation(Vector::new(t.x + dx, t.y + dy), true);
                 }
             }
+            k += jump;
+            outcome.skipped_steps += jump;
         }
-        let end = PusherRect::new(plan.end, plan.dir, &self.push);
-        while self.max_speed() >= self.settle_speed {
-            if outcome.settle_steps == self.settle_steps {
-                break;
-            }
-            self.activate_near(positions, end, 0.0);
-            self.world.bodies[self.pusher].set_next_kinematic_position(pose_at(plan.end));
-            self.step(&mut outcome, end);
+
+        let end_pose = pose_at(length);
+        let end = rect_at(length);
+        while outcome.settle_steps < self.max_settle_steps && self.max_speed() >= self.settle_speed
+        {
+            self.advance(end_pose, end, 0.0, &mut outcome);
             outcome.settle_steps += 1;
         }
         outcome.settled = self.max_speed() < self.settle_speed;
 
-        for &i in &self.active {
-            let handle = self.handles[i].expect("active objects have bodies");
-            let t = self.world.bodies[handle].translation();
+        out.clear();
+        for (i, &p) in positions.iter().enumerate() {
+            let q = self.centre(i);
             // An object that never moved keeps its exact f64 centre.
-            if t != to_vec(positions[i]) {
-                out[i] = [t.x as f64, t.y as f64];
-            }
-            let [dx, dy] = [out[i][0] - positions[i][0], out[i][1] - positions[i][1]];
-            if dx.hypot(dy) > MOVED_THRESHOLD {
+            let q = if to_vec(q) == to_vec(p) { p } else { q };
+            if (q[0] - p[0]).hypot(q[1] - p[1]) > MOVED_THRESHOLD {
                 outcome.moved |= 1 << i;
             }
+            out.push(q);
         }
         outcome
     }
 
-    /// Puts into the world every object the pusher (at its next pose) or a body already in
-    /// the world could reach within the next step.
-    fn activate_near(&mut self, positions: &[[f64; 2]], pusher: PusherRect, pusher_travel: f64) {
+    /// One physics step with the pusher moving to `pose` (`rect`), having travelled
+    /// `travel` since the last step: bodies enter the world, the world steps, the pusher's
+    /// overlap is recorded, bodies at rest leave the world.
+    fn advance(&mut self, pose: Pose, rect: PusherRect, travel: f64, outcome: &mut PushOutcome) {
+        self.activate_near(rect, travel);
+        self.world.bodies[self.pusher].set_next_kinematic_position(pose);
+        self.world.step();
+        outcome.body_steps += self.active.len();
+        for &i in &self.active {
+            let depth = rect.disk_penetration(self.centre(i), self.radius);
+            outcome.max_penetration = outcome.max_penetration.max(depth);
+        }
+        self.deactivate_resting(rect);
+    }
+
+    /// Object `i`'s centre: its body's if it is in the world, else where it stands.
+    fn centre(&self, i: usize) -> [f64; 2] {
+        match self.handles[i] {
+            Some(h) => {
+                let t = self.world.bodies[h].translation();
+                [t.x as f64, t.y as f64]
+            }
+            None => self.rest[i],
+        }
+    }
+
+    /// Puts into the world every object the pusher (at its next pose `pusher`, having moved
+    /// `pusher_travel`) or a body already in the world could reach within the next step.
+    fn activate_near(&mut self, pusher: PusherRect, pusher_travel: f64) {
         let dt = self.world.integration_parameters.dt as f64;
         let r = self.radius;
-        for j in 0..positions.len() {
+        for j in 0..self.handles.len() {
             if self.handles[j].is_some() {
                 continue;
             }
-            let p = positions[j];
+            let p = self.rest[j];
             let mut near = pusher.signed_distance(p) - r < ACTIVATION_GAP + pusher_travel;
             for &m in &self.active {
                 if near {
                     break;
                 }
-                let body = &self.world.bodies[self.handles[m].expect("active")];
-                let t = body.translation();
+                let body = &self.world.bodies[self.handles[m].expect("in the world")];
                 let reach = 2.0 * r + ACTIVATION_GAP + 2.0 * body.linvel().length() as f64 * dt;
-                near = (t.x as f64 - p[0]).hypot(t.y as f64 - p[1]) < reach;
+                near = dist(self.centre(m), p) < reach;
             }
             if near {
-                let (handle, _) = self.world.insert(
-                    RigidBodyBuilder::dynamic()
-                        .translation(to_vec(p))
-                        .can_sleep(false),
-                    ColliderBuilder::ball(r as f32)
-                        .mass(self.mass as f32)
-                        .friction(self.friction)
-                        .restitution(self.restitution),
-                );
-                if self.motor {
-                    let f = (self.mass * self.table_decel) as f32;
-                    let inertia = 0.5 * self.mass * r * r;
-                    let t = (inertia * self.spin_decel) as f32;
-                    let d = 1e6;
-                    let joint = GenericJointBuilder::new(JointAxesMask::empty())
-                        .local_anchor1(to_vec(p))
-                        .motor_model(JointAxis::LinX, MotorModel::ForceBased)
-                        .motor_model(JointAxis::LinY, MotorModel::ForceBased)
-                        .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                        .motor_velocity(JointAxis::LinX, 0.0, d)
-                        .motor_velocity(JointAxis::LinY, 0.0, d)
-                        .motor_velocity(JointAxis::AngX, 0.0, d)
-                        .motor_max_force(JointAxis::LinX, f)
-                        .motor_max_force(JointAxis::LinY, f)
-                        .motor_max_force(JointAxis::AngX, t)
-                        .build();
-                    self.world.impulse_joints.insert(self.table, handle, joint, true);
-                }
-                self.handles[j] = Some(handle);
-                self.active.push(j);
+                self.insert(j);
             }
         }
     }
 
-    /// Applies table friction, steps the world once and records the pusher's overlap.
-    fn step(&mut self, outcome: &mut PushOutcome, pusher: PusherRect) {
-        let dt = self.world.integration_parameters.dt as f64;
-        for &i in &self.active {
-            if self.motor { break; }
-            let body = &mut self.world.bodies[self.handles[i].expect("active")];
-            body.reset_forces(false);
-            body.reset_torques(false);
-            // Coulomb friction opposing the velocity the step starts with, clamped so its
-            // impulse over the step can at most stop the body, never reverse it.
-            let v = body.linvel();
-            let speed = v.length() as f64;
-            if speed > 0.0 {
-                let decel = self.table_decel.min(speed / dt);
-                body.add_force(-v * (self.mass * decel / speed) as f32, false);
-            }
-            let w = body.angvel() as f64;
-            if w != 0.0 {
-                let decel = self.spin_decel.min(w.abs() / dt);
-                let inertia = 0.5 * self.mass * self.radius * self.radius;
-                body.add_torque((-w.signum() * inertia * decel) as f32, false);
-            }
+    /// Adds object `j`, at rest where it stands, with its table-friction joint.
+    fn insert(&mut self, j: usize) {
+        let (handle, _) = self.world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(to_vec(self.rest[j]))
+                .can_sleep(false),
+            ColliderBuilder::ball(self.radius as f32)
+                .mass(self.mass as f32)
+                .friction(self.friction)
+                .restitution(self.restitution),
+        );
+        let mut joint = GenericJointBuilder::new(JointAxesMask::empty());
+        let axes: &[(JointAxis, f32)] = if std::env::var("NOANG").is_ok() { &[
+            (JointAxis::LinX, self.friction_force),
+            (JointAxis::LinY, self.friction_force),
+        ] } else { &[
+            (JointAxis::LinX, self.friction_force),
+            (JointAxis::LinY, self.friction_force),
+            (JointAxis::AngX, self.friction_torque),
+        ] };
+        for &(axis, cap) in axes {
+            joint = joint
+                .motor_model(axis, MotorModel::ForceBased)
+                .motor_velocity(axis, 0.0, MOTOR_DAMPING)
+                .motor_max_force(axis, cap);
         }
-        self.world.step();
-        outcome.body_steps += self.active.len();
-        for &i in &self.active {
-            let t = self.world.bodies[self.handles[i].expect("active")].translation();
-            let depth = pusher.disk_penetration([t.x as f64, t.y as f64], self.radius);
-            outcome.max_penetration = outcome.max_penetration.max(depth);
+        self.world
+            .impulse_joints
+            .insert(self.table, handle, joint.build(), true);
+        self.handles[j] = Some(handle);
+        self.active.push(j);
+    }
+
+    /// Takes out of the world every body at rest that nothing moving (the pusher at `pusher`,
+    /// or a body not at rest) is within [`DEACTIVATION_GAP`] of.
+    fn deactivate_resting(&mut self, pusher: PusherRect) {
+        let r = self.radius;
+        let mut k = 0;
+        while k < self.active.len() {
+            let i = self.active[k];
+            let handle = self.handles[i].expect("in the world");
+            let p = self.centre(i);
+            let resting = is_at_rest(&self.world.bodies[handle], r)
+                && pusher.signed_distance(p) - r > DEACTIVATION_GAP
+                && self.active.iter().all(|&m| {
+                    m == i
+                        || is_at_rest(&self.world.bodies[self.handles[m].expect("in the world")], r)
+                        || dist(self.centre(m), p) > 2.0 * r + DEACTIVATION_GAP
+                });
+            if resting {
+                self.rest[i] = p;
+                self.world.remove_body(handle);
+                self.handles[i] = None;
+                self.active.remove(k);
+            } else {
+                k += 1;
+            }
         }
     }
 
-    /// If the world is quiet — every body in it either at rest or riding rigidly with the
-    /// pusher at `speed` along its direction, none spinning — how far the pusher and its
-    /// riders can move before one of them comes within [`JUMP_GAP`] of something at rest.
-    fn free_travel(&self, positions: &[[f64; 2]], pusher: PusherRect, speed: f64) -> Option<f64> {
+    /// If the world is quiet — every body in it at rest or riding rigidly with the pusher
+    /// (its velocity the pusher's, `speed` along the push, no spin) — how far the pusher
+    /// and its riders can move before one of them comes within [`ACTIVATION_GAP`] of
+    /// something standing still, or a rider of the robot base.
+    fn free_travel(&self, pusher: PusherRect, speed: f64) -> Option<f64> {
         let d = pusher.dir;
         let r = self.radius;
-        let mut free = f64::INFINITY;
-        // Riders, then the resting bodies, each as a disk: (centre, radius, moving).
-        let mut riders = 0usize;
+        let mut riders = 0u64;
         for &i in &self.active {
-            let body = &self.world.bodies[self.handles[i].expect("active")];
-            let v = body.linvel();
-            let (vx, vy) = (v.x as f64, v.y as f64);
-            if body.angvel().abs() as f64 * r > QUIET_SPEED {
-                if std::env::var("DBG").is_ok() { eprintln!("  body {i} spins {}", body.angvel()); }
-                return None;
-            }
-            let rest = vx.hypot(vy) <= QUIET_SPEED;
-            let ride = (vx - speed * d[0]).hypot(vy - speed * d[1]) <= QUIET_SPEED;
-            if !rest && !ride {
-                if std::env::var("DBG").is_ok() {
-                    eprintln!("  body {i} v=({vx:.5},{vy:.5}) w={:.4} ride_dev={:.2e}", body.angvel(), (vx - speed * d[0]).hypot(vy - speed * d[1]));
-                }
-                return None;
-            }
-            if ride {
-                riders |= 1 << i;
-            }
-        }
-        let centre_of = |j: usize| -> [f64; 2] {
-            match self.handles[j] {
-                Some(h) => {
-                    let t = self.world.bodies[h].translation();
-                    [t.x as f64, t.y as f64]
-                }
-                None => positions[j],
-            }
-        };
-        for j in 0..positions.len() {
-            if riders >> j & 1 == 1 {
+            let body = &self.world.bodies[self.handles[i].expect("in the world")];
+            if is_at_rest(body, r) {
                 continue;
             }
-            let q = centre_of(j);
-            if let Some(s) = pusher.travel_until_within(q, r + JUMP_GAP) {
+            let v = body.linvel();
+            let slip = (v.x as f64 - speed * d[0]).hypot(v.y as f64 - speed * d[1]);
+            if slip > QUIET_SPEED || body.angvel().abs() as f64 * r > QUIET_SPEED {
+                if std::env::var("DBG").is_ok() { eprintln!("R slip={:.1e} rim={:.1e}", slip, body.angvel().abs() as f64 * r); }
+                return None;
+            }
+            riders |= 1 << i;
+        }
+        let n = self.handles.len();
+        let is_rider = |i: usize| riders >> i & 1 == 1;
+        let gap = 2.0 * r + ACTIVATION_GAP;
+        let mut free = f64::INFINITY;
+        for j in (0..n).filter(|&j| !is_rider(j)) {
+            let q = self.centre(j);
+            if let Some(s) = pusher.travel_until_within(q, r + ACTIVATION_GAP) {
                 free = free.min(s);
             }
-            for i in 0..positions.len() {
-                if riders >> i & 1 == 1 {
-                    free = free.min(disk_travel(centre_of(i), q, d, 2.0 * r + JUMP_GAP));
-                }
+            for i in (0..n).filter(|&i| is_rider(i)) {
+                free = free.min(ray_travel(self.centre(i), q, d, gap));
             }
         }
-        for i in 0..positions.len() {
-            if riders >> i & 1 == 1 {
-                free = free.min(disk_travel(centre_of(i), [0.0, 0.0], d, r + self.base_radius + JUMP_GAP));
-            }
+        for i in (0..n).filter(|&i| is_rider(i)) {
+            let reach = r + self.base_radius + ACTIVATION_GAP;
+            free = free.min(ray_travel(self.centre(i), [0.0, 0.0], d, reach));
         }
         Some(free)
     }
@@ -428,29 +458,38 @@ impl PushSim {
     fn max_speed(&self) -> f64 {
         self.active
             .iter()
-            .map(|&i| {
-                let body = &self.world.bodies[self.handles[i].expect("active")];
-                let rim = body.angvel().abs() as f64 * self.radius;
-                (body.linvel().length() as f64).max(rim)
-            })
+            .map(|&i| speed_of(&self.world.bodies[self.handles[i].expect("in the world")], self.radius))
             .fold(0.0, f64::max)
     }
 }
 
+/// A body's speed, its spin counted as the rim speed of a disk of radius `r` (m/s).
+fn speed_of(body: &RigidBody, r: f64) -> f64 {
+    (body.linvel().length() as f64).max(body.angvel().abs() as f64 * r)
+}
+
+fn is_at_rest(body: &RigidBody, r: f64) -> bool {
+    speed_of(body, r) <= QUIET_SPEED
+}
+
 /// How far a point at `p` moving along the unit vector `d` travels before it comes within
 /// `reach` of `q` (0 if it already is, infinite if it never does).
-fn disk_travel(p: [f64; 2], q: [f64; 2], d: [f64; 2], reach: f64) -> f64 {
+fn ray_travel(p: [f64; 2], q: [f64; 2], d: [f64; 2], reach: f64) -> f64 {
     let w = [q[0] - p[0], q[1] - p[1]];
-    let along = w[0] * d[0] + w[1] * d[1];
-    let across2 = w[0] * w[0] + w[1] * w[1] - along * along;
     let dist2 = w[0] * w[0] + w[1] * w[1];
     if dist2 <= reach * reach {
         return 0.0;
     }
+    let along = w[0] * d[0] + w[1] * d[1];
+    let across2 = dist2 - along * along;
     if along <= 0.0 || across2 >= reach * reach {
         return f64::INFINITY;
     }
     along - (reach * reach - across2).sqrt()
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 fn to_vec(p: [f64; 2]) -> Vector {

@@ -173,6 +173,9 @@ pub struct StepResult {
 #[derive(Debug, Clone)]
 pub struct TaskState {
     scene: Scene,
+    /// Seeds successive episodes.
+    stream: ChaCha8Rng,
+    /// Seeds this episode's place points.
     episode_seed: u64,
     steps: usize,
     elapsed: f64,
@@ -238,6 +241,7 @@ impl Task {
                 colors: Vec::new(),
                 goals: [[0.0; 2]; 2],
             },
+            stream: ChaCha8Rng::seed_from_u64(0),
             episode_seed: 0,
             steps: 0,
             elapsed: 0.0,
@@ -301,9 +305,11 @@ impl Task {
         self.state = state;
     }
 
-    /// Starts an episode from `seed`: a random object count and scene, as configured.
-    pub fn reset(&mut self, seed: u64) -> Result<(), TaskError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    /// Starts an episode: a random object count and scene, as configured. `Some(seed)`
+    /// restarts the task's seed stream; `None` draws the episode from where it stands, so
+    /// a run of resets is a pure function of the last seed given.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<(), TaskError> {
+        let mut rng = self.episode_rng(seed);
         let [lo, hi] = self.config().scene.n_objects;
         let n = rng.random_range(lo..=hi);
         let scene = Scene::sample(&self.config().scene, n, &mut rng)?;
@@ -311,11 +317,20 @@ impl Task {
         Ok(())
     }
 
-    /// Starts an episode from a given table; `seed` drives the place points.
-    pub fn reset_to(&mut self, scene: Scene, seed: u64) -> Result<(), TaskError> {
+    /// Starts an episode from a given table; the seed stream (as in [`Task::reset`]) drives
+    /// the place points. An invalid scene leaves the task as it was.
+    pub fn reset_to(&mut self, scene: Scene, seed: Option<u64>) -> Result<(), TaskError> {
         scene.validate(&self.config().scene, self.config().robot.base_radius)?;
-        self.start(scene, ChaCha8Rng::seed_from_u64(seed));
+        let rng = self.episode_rng(seed);
+        self.start(scene, rng);
         Ok(())
+    }
+
+    fn episode_rng(&mut self, seed: Option<u64>) -> ChaCha8Rng {
+        if let Some(seed) = seed {
+            self.state.stream = ChaCha8Rng::seed_from_u64(seed);
+        }
+        ChaCha8Rng::seed_from_u64(self.state.stream.random())
     }
 
     /// Rebuilds the table from a state observation (as [`Task::write_obs`] writes it),
@@ -355,6 +370,7 @@ impl Task {
         let n = scene.len();
         self.state = TaskState {
             scene,
+            stream: self.state.stream.clone(),
             episode_seed,
             steps: 0,
             elapsed: 0.0,
@@ -570,21 +586,29 @@ impl Task {
         }
     }
 
-    /// Executes the action with index `action`.
-    pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
+    /// Decodes `action` and checks that stepping it would not fail: in range, the episode
+    /// running, and valid unless masked actions are penalised.
+    pub fn check(&mut self, action: i64) -> Result<Action, TaskError> {
         let decoded = self.decode(action)?;
         if self.state.status != Status::Running {
             return Err(TaskError::EpisodeOver);
         }
-        let outcome = self.predict(decoded);
-        if let Err(reason) = &outcome.plan {
-            if self.config().task.invalid_action == InvalidAction::Raise {
+        if self.config().task.invalid_action == InvalidAction::Raise {
+            if let Err(reason) = self.plan(decoded) {
                 return Err(TaskError::InvalidAction {
-                    action: action as usize,
-                    reason: reason.clone(),
+                    action: decoded.object
+                        + if decoded.kind == ActionKind::Push { self.slots() } else { 0 },
+                    reason,
                 });
             }
         }
+        Ok(decoded)
+    }
+
+    /// Executes the action with index `action`.
+    pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
+        let decoded = self.check(action)?;
+        let outcome = self.predict(decoded);
         let model = Arc::clone(&self.model);
         let task = &model.config.task;
         let h_before = heuristic(&self.state.scene, &self.state.scene.positions);

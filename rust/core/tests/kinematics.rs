@@ -70,7 +70,10 @@ fn angular_distance(a: &Joints, b: &Joints) -> f64 {
 }
 
 fn max_abs_diff(a: &Joints, b: &Joints) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn pose(x: f64, y: f64, z: f64, rotation: UnitQuaternion<f64>) -> Isometry3<f64> {
@@ -113,7 +116,14 @@ fn embedded_and_file_load_the_same_robot() {
     let (tau, pi) = (TAU, PI);
     assert_eq!(
         ur5.joint_limits(),
-        [(-tau, tau), (-tau, tau), (-pi, pi), (-tau, tau), (-tau, tau), (-tau, tau)]
+        [
+            (-tau, tau),
+            (-tau, tau),
+            (-pi, pi),
+            (-tau, tau),
+            (-tau, tau),
+            (-tau, tau)
+        ]
     );
     assert_eq!(ur5.velocity_limits(), [PI; 6]);
 }
@@ -124,7 +134,11 @@ fn fk_matches_the_published_dh_closed_form() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut worst_p, mut worst_r) = (0.0f64, 0.0f64);
     for k in 0..2000 {
-        let q = if k == 0 { [0.0; 6] } else { random_q(&mut rng, &ur5) };
+        let q = if k == 0 {
+            [0.0; 6]
+        } else {
+            random_q(&mut rng, &ur5)
+        };
         let urdf = ur5.fk(&q).to_homogeneous();
         let oracle = dh_oracle(&q);
         let dp = (urdf.fixed_view::<3, 1>(0, 3) - oracle.fixed_view::<3, 1>(0, 3)).norm();
@@ -143,7 +157,10 @@ fn fk_matches_the_published_dh_closed_form() {
     assert!((t.x.hypot(t.y) - 0.8394).abs() < 1e-4, "{t:?}");
     assert!((t.z - -0.0055).abs() < 1e-4, "{t:?}");
     // And in base_link (not base_link_inertia) it reaches along +x.
-    assert!((t - Vector3::new(0.81725, 0.19145, -0.005491)).norm() < 1e-9, "{t:?}");
+    assert!(
+        (t - Vector3::new(0.81725, 0.19145, -0.005491)).norm() < 1e-9,
+        "{t:?}"
+    );
 }
 
 #[test]
@@ -202,9 +219,15 @@ fn ik_round_trips_10000_random_configurations() {
         for s in &solutions {
             assert!(s.iter().all(|v| v.is_finite()), "{s:?}");
             let limits = ur5.joint_limits();
-            assert!(s.iter().zip(limits).all(|(v, (lo, hi))| lo <= *v && *v <= hi));
+            assert!(s
+                .iter()
+                .zip(limits)
+                .all(|(v, (lo, hi))| lo <= *v && *v <= hi));
             let (dp, dr) = pose_error(&ur5.fk(s), &target);
-            assert!(dp < 1e-9 && dr < 1e-9, "{q:?} -> {s:?}: {dp:e} m {dr:e} rad");
+            assert!(
+                dp < 1e-9 && dr < 1e-9,
+                "{q:?} -> {s:?}: {dp:e} m {dr:e} rad"
+            );
         }
         let nearest = ur5.ik_nearest(&target, &q).expect("reachable");
         let (dp, dr) = pose_error(&ur5.fk(&nearest), &target);
@@ -212,7 +235,9 @@ fn ik_round_trips_10000_random_configurations() {
 
         let tool = target.translation.vector;
         let wrist = tool - target.rotation * Vector3::z() * d6;
-        let shoulder_margin = (wrist.x * wrist.x + wrist.y * wrist.y - d4 * d4).max(0.0).sqrt();
+        let shoulder_margin = (wrist.x * wrist.x + wrist.y * wrist.y - d4 * d4)
+            .max(0.0)
+            .sqrt();
         if q[4].sin().abs() < 1e-3 || q[2].sin().abs() < 1e-3 || shoulder_margin < 1e-3 {
             skipped += 1;
             continue;
@@ -221,7 +246,10 @@ fn ik_round_trips_10000_random_configurations() {
             .iter()
             .map(|s| angular_distance(s, &q))
             .fold(f64::INFINITY, f64::min);
-        assert!(closest < 1e-6, "{q:?}: nearest solution {closest:e} rad away");
+        assert!(
+            closest < 1e-6,
+            "{q:?}: nearest solution {closest:e} rad away"
+        );
         assert!(max_abs_diff(&nearest, &q) < 1e-6, "{q:?} -> {nearest:?}");
     }
     // Random configurations are rarely near-singular.
@@ -251,7 +279,10 @@ fn ik_nearest_prefers_the_representative_near_the_reference() {
     let target = ur5.fk(&q);
     // ik keeps each joint nearest 0 ...
     let wrapped = [5.0 - TAU, -1.2, 1.3, -5.5 + TAU, 1.0, 6.0 - TAU];
-    assert!(ur5.ik(&target).iter().any(|s| max_abs_diff(s, &wrapped) < 1e-9));
+    assert!(ur5
+        .ik(&target)
+        .iter()
+        .any(|s| max_abs_diff(s, &wrapped) < 1e-9));
     // ... ik_nearest takes the other representative when the reference is nearer to it.
     assert!(max_abs_diff(&ur5.ik_nearest(&target, &q).unwrap(), &q) < 1e-9);
 }
@@ -260,9 +291,9 @@ fn ik_nearest_prefers_the_representative_near_the_reference() {
 fn exact_singularities_still_solve() {
     let ur5 = Ur5::embedded();
     for q in [
-        [0.3, -1.0, 1.5, -0.5, 0.0, 0.7],  // wrist: sin q5 = 0
-        [0.3, -1.0, 1.5, -0.5, PI, 0.7],   // wrist, flipped
-        [0.3, -1.0, 0.0, -0.5, 1.0, 0.7],  // elbow straight
+        [0.3, -1.0, 1.5, -0.5, 0.0, 0.7],             // wrist: sin q5 = 0
+        [0.3, -1.0, 1.5, -0.5, PI, 0.7],              // wrist, flipped
+        [0.3, -1.0, 0.0, -0.5, 1.0, 0.7],             // elbow straight
         [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0], // arm straight up, wrist singular
         // Wrist singular with the elbow nearly straight: q6 = 0 would put the wrist out of
         // reach, so the free q6 must be chosen within the reachable arc.
@@ -290,7 +321,10 @@ fn exact_singularities_still_solve() {
         .into_iter()
         .filter(|s| s[4].sin().abs() < 1e-9)
         .collect();
-    assert!(!singular.is_empty() && singular.iter().all(|s| s[5] == 0.0), "{singular:?}");
+    assert!(
+        !singular.is_empty() && singular.iter().all(|s| s[5] == 0.0),
+        "{singular:?}"
+    );
 }
 
 /// Approaching the wrist and elbow singularities (1e-2 .. 1e-15 rad away) every pose still
@@ -307,9 +341,17 @@ fn near_singular_configurations_still_solve() {
         let eps = 10f64.powi(-k);
         for _ in 0..50 {
             let mut wrist = random_q(&mut rng, &ur5);
-            wrist[4] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { PI - eps };
+            wrist[4] = if rng.random_range(0.0..1.0) < 0.5 {
+                eps
+            } else {
+                PI - eps
+            };
             let mut elbow = random_q(&mut rng, &ur5);
-            elbow[2] = if rng.random_range(0.0..1.0) < 0.5 { eps } else { -eps };
+            elbow[2] = if rng.random_range(0.0..1.0) < 0.5 {
+                eps
+            } else {
+                -eps
+            };
             for q in [wrist, elbow] {
                 let target = ur5.fk(&q);
                 assert!(!ur5.ik(&target).is_empty(), "{q:?}");
@@ -336,7 +378,10 @@ fn unreachable_poses_give_nothing_and_never_nan() {
     assert!(ur5.ik(&above_base).is_empty());
     let nan = pose(f64::NAN, 0.0, 0.3, down());
     assert!(ur5.ik(&nan).is_empty());
-    assert_eq!(ur5.ik_nearest(&pose(-0.4, 0.1, 0.2, down()), &[f64::NAN; 6]), None);
+    assert_eq!(
+        ur5.ik_nearest(&pose(-0.4, 0.1, 0.2, down()), &[f64::NAN; 6]),
+        None
+    );
 
     // Random poses over a box well beyond the reach (about 0.85 m): solutions are finite and
     // exact, or absent.
@@ -403,7 +448,10 @@ fn malformed_xml_is_malformed() {
 fn a_tilted_axis_is_a_geometry_error_naming_the_joint() {
     let cases = [
         // Elbow axis across the arm: joints 2, 3, 4 are no longer parallel.
-        ("elbow_joint", edit_joint("elbow_joint", r#"xyz="0 0 1""#, r#"xyz="1 0 0""#)),
+        (
+            "elbow_joint",
+            edit_joint("elbow_joint", r#"xyz="0 0 1""#, r#"xyz="1 0 0""#),
+        ),
         // Wrist 1 frame tilted by 0.01 rad: its axis leaves the plane of joints 2, 3.
         (
             "wrist_1_joint",
@@ -412,7 +460,11 @@ fn a_tilted_axis_is_a_geometry_error_naming_the_joint() {
         // Wrist 3 offset sideways: axes 5 and 6 no longer meet.
         (
             "wrist_3_joint",
-            edit_joint("wrist_3_joint", r#"xyz="0 0.0823 0""#, r#"xyz="0.01 0.0823 0""#),
+            edit_joint(
+                "wrist_3_joint",
+                r#"xyz="0 0.0823 0""#,
+                r#"xyz="0.01 0.0823 0""#,
+            ),
         ),
         // Shoulder lift not at a right angle to the pan axis.
         (
@@ -448,7 +500,10 @@ fn a_missing_tool0_is_a_missing_link() {
 fn five_revolute_joints_are_not_a_ur_arm() {
     let xml = edit_joint("wrist_3_joint", r#"type="revolute""#, r#"type="fixed""#);
     let e = Ur5::from_urdf_str(&xml).unwrap_err();
-    assert!(matches!(e, RobotError::NotSixRevolute(ref m) if m.contains('5')), "{e}");
+    assert!(
+        matches!(e, RobotError::NotSixRevolute(ref m) if m.contains('5')),
+        "{e}"
+    );
 }
 
 #[test]
@@ -465,14 +520,3 @@ fn a_flipped_base_still_validates() {
     let nearest = ur5.ik_nearest(&target, &q).unwrap();
     assert!(max_abs_diff(&nearest, &q) < 1e-9, "{nearest:?}");
 }
-fn perf_work() -> (Ur5, Vec<Joints>, Vec<Isometry3<f64>>) {
-    let ur5 = Ur5::embedded();
-    let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let qs: Vec<Joints> = (0..1024).map(|_| random_q(&mut rng, &ur5)).collect();
-    let poses = qs.iter().map(|q| ur5.fk(q)).collect();
-    (ur5, qs, poses)
-}
-#[test] #[ignore] fn perf_fk() { let (u, qs, _) = perf_work(); let mut acc = 0.0; for k in 0..2_000_000 { acc += u.fk(std::hint::black_box(&qs[k % 1024])).translation.x; } println!("{acc}"); }
-#[test] #[ignore] fn perf_ik() { let (u, _, ps) = perf_work(); let mut acc = 0; for k in 0..200_000 { acc += u.ik_solutions(std::hint::black_box(&ps[k % 1024])).len(); } println!("{acc}"); }
-#[test] #[ignore] fn perf_nearest() { let (u, qs, ps) = perf_work(); let mut acc = 0.0; for k in 0..200_000 { let i = k % 1024; acc += u.ik_nearest(std::hint::black_box(&ps[i]), &qs[i].map(|v| v + 0.01)).unwrap()[0]; } println!("{acc}"); }
-#[test] #[ignore] fn perf_base() { let (u, qs, ps) = perf_work(); let mut acc = 0.0; acc += qs[0][0] + ps[0].translation.x; let _ = u; println!("{acc}"); }

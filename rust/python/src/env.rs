@@ -89,20 +89,21 @@ impl PySortCore {
         })
     }
 
-    /// Samples a new episode from `seed`.
-    fn reset(&mut self, py: Python<'_>, seed: u64) -> PyResult<()> {
+    /// Samples a new episode; a seed restarts the seed stream, None continues it.
+    #[pyo3(signature = (seed=None))]
+    fn reset(&mut self, py: Python<'_>, seed: Option<u64>) -> PyResult<()> {
         let task = &mut self.task;
         py.detach(|| task.reset(seed)).map_err(ToPyErr::to_py)
     }
 
-    /// Starts from a given table: positions (n, 2), colours (n,) of 0 red / 1 blue, goals
+    /// Starts from a given table (a seed restarts the seed stream): positions (n, 2), colours (n,) of 0 red / 1 blue, goals
     /// (2, 2) with row 0 red, row 1 blue.
     fn reset_to(
         &mut self,
         positions: PyReadonlyArray2<'_, f64>,
         colors: PyReadonlyArray1<'_, i64>,
         goals: PyReadonlyArray2<'_, f64>,
-        seed: u64,
+        seed: Option<u64>,
     ) -> PyResult<()> {
         let positions = conv::points("scene positions", &positions)?;
         let goal_rows = conv::points("scene goals", &goals)?;

@@ -6,6 +6,7 @@ mod env;
 mod errors;
 mod planner;
 mod robot;
+mod vector;
 
 use pyo3::prelude::*;
 
@@ -17,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PySortCore>()?;
     m.add_class::<env::PyTaskState>()?;
     m.add_class::<planner::PyPlanner>()?;
+    m.add_class::<vector::PyBatch>()?;
     let py = m.py();
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("UrdfError", py.get_type::<errors::UrdfError>())?;

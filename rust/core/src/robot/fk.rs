@@ -24,7 +24,10 @@ impl FkChain {
     pub fn new(chain: Chain) -> Result<FkChain, RobotError> {
         let count = chain.joints.iter().filter(|j| j.revolute.is_some()).count();
         if count != 6 {
-            let tip = chain.joints.last().map_or(chain.base.as_str(), |j| &j.child);
+            let tip = chain
+                .joints
+                .last()
+                .map_or(chain.base.as_str(), |j| &j.child);
             return Err(RobotError::NotSixRevolute(format!(
                 "found {count} revolute joints between `{}` and `{tip}`",
                 chain.base
@@ -54,9 +57,9 @@ impl FkChain {
     /// Pose of the tip link in the base frame at `q` (no allocation).
     pub fn tool(&self, q: &Joints) -> Isometry3<f64> {
         let mut t = self.fixed[0];
-        for i in 0..6 {
-            rotate_z(&mut t, q[i]);
-            t *= self.fixed[i + 1];
+        for (qi, fi) in q.iter().zip(&self.fixed[1..]) {
+            rotate_z(&mut t, *qi);
+            t *= fi;
         }
         t
     }
@@ -88,6 +91,59 @@ impl FkChain {
             out.push((joint.child.clone(), t));
         }
         out
+    }
+}
+
+/// Forward kinematics of a run of configurations that often share q1 or (q5, q6), as the IK
+/// branches do (4 share each q1, pairs share q5 and q6): `tool = head(q1) * middle(q2, q3,
+/// q4) * tail(q5, q6)`, with the last head and tail reused when their joints are equal.
+/// Cuts a full IK check from 48 to 34 sin/cos and 96 to 76 products.
+#[derive(Debug)]
+pub(crate) struct FkMemo<'a> {
+    chain: &'a FkChain,
+    head: Option<(f64, Isometry3<f64>)>,
+    tail: Option<([f64; 2], Isometry3<f64>)>,
+}
+
+impl<'a> FkMemo<'a> {
+    pub(crate) fn new(chain: &'a FkChain) -> Self {
+        FkMemo {
+            chain,
+            head: None,
+            tail: None,
+        }
+    }
+
+    /// Same as [`FkChain::tool`] (up to rounding).
+    pub(crate) fn tool(&mut self, q: &Joints) -> Isometry3<f64> {
+        let f = &self.chain.fixed;
+        let mut t = match self.head {
+            Some((q1, head)) if q1 == q[0] => head,
+            _ => {
+                let mut head = f[0];
+                rotate_z(&mut head, q[0]);
+                head *= f[1];
+                self.head = Some((q[0], head));
+                head
+            }
+        };
+        for (qi, fi) in q[1..4].iter().zip(&f[2..5]) {
+            rotate_z(&mut t, *qi);
+            t *= fi;
+        }
+        let tail = match self.tail {
+            Some((q56, tail)) if q56 == [q[4], q[5]] => tail,
+            _ => {
+                let mut tail = Isometry3::identity();
+                rotate_z(&mut tail, q[4]);
+                tail *= f[5];
+                rotate_z(&mut tail, q[5]);
+                tail *= f[6];
+                self.tail = Some(([q[4], q[5]], tail));
+                tail
+            }
+        };
+        t * tail
     }
 }
 

@@ -13,7 +13,8 @@
 //!   i.e. p5 . z1 = d4 with z1 = (sin t1, -cos t1, 0): two solutions (shoulder).
 //! - q5: z1 is frame 4's y axis, so a . z1 = cos t5 and |sin t5| = |(n . z1, o . z1)|: two
 //!   solutions (wrist).
-//! - q6: n . z1 = sin t5 cos t6, o . z1 = -sin t5 sin t6 (free when sin t5 = 0).
+//! - q6: n . z1 = sin t5 cos t6, o . z1 = -sin t5 sin t6 (free when sin t5 = 0: then
+//!   chosen, nearest a preferred value, among those that keep the wrist within reach).
 //! - q2, q3, q4: frame 4's z axis is -(sin t6 n + cos t6 o), which gives the wrist-1 point
 //!   and t2 + t3 + t4; then a planar 2R problem: two solutions (elbow).
 
@@ -90,9 +91,10 @@ pub struct UrParams {
     pub base: Isometry3<f64>,
     /// The URDF tip frame in the DH tool frame.
     pub tool: Isometry3<f64>,
-    /// DH angle = `sign * q + offset`, per joint: sign +-1 ...
+    /// Per joint, +1 or -1: the DH angle is `sign * q + offset` (-1 where the URDF axis
+    /// points against the DH z axis).
     pub sign: [f64; 6],
-    /// ... and offset, rad.
+    /// Per joint, the DH angle at q = 0, rad.
     pub offset: [f64; 6],
 }
 
@@ -243,7 +245,7 @@ impl UrGeometry {
         let z1 = l2.u;
         let x1 = z0.cross(&z1).normalize(); // alpha1 = +pi/2
         let o1 = l2.closest_to(&l1);
-        let o0 = l1.project(&Vector3::zeros()); // the DH base sits below the URDF base origin
+        let o0 = l1.project(&Vector3::zeros()); // on axis 1, nearest the URDF base origin
         let d1 = (o1 - o0).dot(&z0);
         let base = frame(x1, z0, o0); // x0 = x1 at zero angles: offset1 = 0
 
@@ -256,12 +258,19 @@ impl UrGeometry {
             if len <= GEOMETRY_TOLERANCE {
                 return Err(geometry_error(
                     &names[k],
-                    format!("its axis coincides with `{}`'s: no link length", names[k - 1]),
+                    format!(
+                        "its axis coincides with `{}`'s: no link length",
+                        names[k - 1]
+                    ),
                 ));
             }
             // Of the two directions along the link, the one nearer x_prev (the UR choice
             // keeps offsets 0 and the lengths negative for the ROS zero pose).
-            let x = if v.dot(x_prev) >= 0.0 { v / len } else { -v / len };
+            let x = if v.dot(x_prev) >= 0.0 {
+                v / len
+            } else {
+                -v / len
+            };
             Ok((o, x, v.dot(&x)))
         };
         let (o2, x2, a2) = planar(&l3, 2, &o1, &x1)?;
@@ -505,7 +514,11 @@ mod tests {
         assert!(p.offset.iter().all(|o| o.abs() < 1e-12), "{:?}", p.offset);
         // The DH base is base_link_inertia (pi about z); tool0 coincides with DH frame 6.
         let pi_z = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
-        assert!(pose_close(&p.base, &Isometry3::from_parts(Translation3::identity(), pi_z), 1e-12));
+        assert!(pose_close(
+            &p.base,
+            &Isometry3::from_parts(Translation3::identity(), pi_z),
+            1e-12
+        ));
         assert!(pose_close(&p.tool, &Isometry3::identity(), 1e-12));
     }
 
@@ -544,6 +557,9 @@ mod tests {
         let q_flip = [0.3, -1.2, -1.1, -0.7, 0.9, 2.0];
         assert!(pose_close(&normal.fk(&q), &flipped.fk(&q_flip), 1e-12));
         let back = flipped.ik_nearest(&flipped.fk(&q_flip), &q_flip).unwrap();
-        assert!(back.iter().zip(q_flip).all(|(a, b)| (a - b).abs() < 1e-9), "{back:?}");
+        assert!(
+            back.iter().zip(q_flip).all(|(a, b)| (a - b).abs() < 1e-9),
+            "{back:?}"
+        );
     }
 }

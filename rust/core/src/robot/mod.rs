@@ -13,7 +13,7 @@ pub mod urdf;
 use nalgebra::Isometry3;
 use std::path::{Path, PathBuf};
 
-use fk::FkChain;
+use fk::{FkChain, FkMemo};
 use ik::{IkSolutions, UrGeometry, UrParams};
 
 /// A joint configuration, in the URDF's joint order (shoulder pan first), radians.
@@ -158,9 +158,11 @@ impl Ur5 {
     /// Each joint is the representative modulo 2 pi nearest 0 within the joint's limits;
     /// a solution with a joint that fits no representative is dropped, as is one whose
     /// forward kinematics misses `target` by 1e-9 m or 1e-9 rad. Coincident branches (at a
-    /// singularity) appear once. At the wrist singularity (sin q5 = 0), where only q4 + q6
-    /// (or q4 - q6) is determined, q6 is set to 0. An unreachable or non-finite pose gives an
-    /// empty vector. See [`Ur5::ik_solutions`] for the allocation-free form.
+    /// singularity) appear once. At the wrist singularity (sin q5 = 0), where axes 2, 3, 4
+    /// and 6 are parallel and a one-parameter family of configurations reaches the pose, q6
+    /// is 0 if the arm reaches the pose with it, else the nearest value with which it does.
+    /// An unreachable or non-finite pose gives an empty vector. See [`Ur5::ik_solutions`] for
+    /// the allocation-free form.
     pub fn ik(&self, target: &Isometry3<f64>) -> Vec<Joints> {
         self.ik_solutions(target).as_slice().to_vec()
     }
@@ -169,12 +171,17 @@ impl Ur5 {
     pub fn ik_solutions(&self, target: &Isometry3<f64>) -> IkSolutions {
         let raw = self.geometry.solve(target, 0.0);
         let mut out = IkSolutions::default();
+        // The FK check runs on the unwrapped values (FK is 2 pi-periodic; wrapping changes
+        // the pose by rounding only), where branches share exact q1 and (q5, q6) values.
+        let mut fk = FkMemo::new(&self.fk);
         for q in raw.as_slice() {
-            let Some(q) = self.wrap_toward(q, &[0.0; 6]) else {
+            let Some(wrapped) = self.wrap_toward(q, &[0.0; 6]) else {
                 continue;
             };
-            if self.reaches(&q, target) && !out.as_slice().iter().any(|s| same(s, &q)) {
-                out.push(q);
+            if ik::pose_close(&fk.tool(q), target, IK_TOLERANCE)
+                && !out.as_slice().iter().any(|s| same(s, &wrapped))
+            {
+                out.push(wrapped);
             }
         }
         out
@@ -188,31 +195,33 @@ impl Ur5 {
     /// acceleration limits); ties go to the smaller sum of squared differences, then to
     /// the earlier branch of [`Ur5::ik`]. Each joint takes its representative modulo 2 pi
     /// nearest `q_ref` within its limits (a +-2 pi joint has two or three to choose from),
-    /// and at the wrist singularity q6 is kept at `q_ref[5]`. Allocation-free.
+    /// and at the wrist singularity q6 is kept at `q_ref[5]` (or the nearest value with which
+    /// the arm reaches the pose). Allocation-free.
     pub fn ik_nearest(&self, target: &Isometry3<f64>, q_ref: &Joints) -> Option<Joints> {
+        if !q_ref.iter().all(|v| v.is_finite()) {
+            return None;
+        }
         let raw = self.geometry.solve(target, q_ref[5]);
-        // (max-abs distance, squared distance, branch index, solution): unique keys, so the
-        // unstable (allocation-free) sort is deterministic.
-        let mut cands = [(0.0, 0.0, 0, [0.0; 6]); ik::MAX_SOLUTIONS];
+        // (max-abs distance, squared distance, branch index): a unique, total order.
+        let mut cands = [((0.0, 0.0, 0), [0.0; 6]); ik::MAX_SOLUTIONS];
         let mut n = 0;
         for (branch, q) in raw.as_slice().iter().enumerate() {
             if let Some(q) = self.wrap_toward(q, q_ref) {
                 let (max_abs, sum_sq) = distance(&q, q_ref);
-                cands[n] = (max_abs, sum_sq, branch, q);
+                cands[n] = ((max_abs, sum_sq, branch), q);
                 n += 1;
             }
         }
-        let cands = &mut cands[..n];
-        cands.sort_unstable_by(|a, b| {
-            (a.0, a.1, a.2)
-                .partial_cmp(&(b.0, b.1, b.2))
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
-        // FK-check nearest first: usually only one candidate needs the check.
-        cands
-            .iter()
-            .find(|c| self.reaches(&c.3, target))
-            .map(|c| c.3)
+        // FK-check nearest first: usually the first candidate passes.
+        while n > 0 {
+            let best = (1..n).fold(0, |b, j| if cands[j].0 < cands[b].0 { j } else { b });
+            if self.reaches(&cands[best].1, target) {
+                return Some(cands[best].1);
+            }
+            n -= 1;
+            cands[best] = cands[n];
+        }
+        None
     }
 
     /// Position limits `(lower, upper)` of the six joints, radians, from the URDF.
@@ -275,7 +284,11 @@ fn wrap_near(q: f64, toward: f64, lo: f64, hi: f64) -> Option<f64> {
     if q >= lo && q <= hi && (q - toward).abs() <= PI {
         return Some(q); // the common case, no rounding needed: no other value is nearer
     }
-    let c = q + TAU * ((toward - q) / TAU).round();
+    let turns = (toward - q) / TAU;
+    if turns.is_nan() || turns.abs() >= 1e15 {
+        return None; // NaN, or too far for whole turns to be representable
+    }
+    let c = q + TAU * round(turns);
     // |c - toward| is convex in k: if the nearest is out of range, the best is the one
     // just inside the violated limit.
     if c < lo {
@@ -285,6 +298,12 @@ fn wrap_near(q: f64, toward: f64, lo: f64, hi: f64) -> Option<f64> {
     } else {
         fit(c)
     }
+}
+
+/// `x.round()` for |x| < 2^52, without the libm call that `round` is on baseline x86-64:
+/// wrapping is on the IK hot path.
+fn round(x: f64) -> f64 {
+    (x + 0.5f64.copysign(x)) as i64 as f64
 }
 
 /// (max-abs, sum of squares) joint distance: compared lexicographically.
@@ -301,7 +320,9 @@ fn same(a: &Joints, b: &Joints) -> bool {
     use std::f64::consts::TAU;
     a.iter().zip(b).all(|(x, y)| {
         let d = (x - y).abs();
-        d < SAME_SOLUTION || (d - TAU).abs() < SAME_SOLUTION || (d - 2.0 * TAU).abs() < SAME_SOLUTION
+        d < SAME_SOLUTION
+            || (d - TAU).abs() < SAME_SOLUTION
+            || (d - 2.0 * TAU).abs() < SAME_SOLUTION
     })
 }
 
@@ -353,6 +374,9 @@ mod tests {
         let mut p = Isometry3::identity();
         assert!(validate_pose("target", &p).is_ok());
         p.translation.vector.x = f64::INFINITY;
-        assert!(matches!(validate_pose("target", &p), Err(RobotError::NonFinite(_))));
+        assert!(matches!(
+            validate_pose("target", &p),
+            Err(RobotError::NonFinite(_))
+        ));
     }
 }

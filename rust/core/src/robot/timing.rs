@@ -121,7 +121,10 @@ pub fn sweep_pose(x: f64, y: f64, z: f64, d: [f64; 2]) -> Isometry3<f64> {
 fn frame(p: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
     let y = z.cross(&x);
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-    Isometry3::from_parts(Translation3::from(p), UnitQuaternion::from_rotation_matrix(&r))
+    Isometry3::from_parts(
+        Translation3::from(p),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
 }
 
 /// Time-optimal rest-to-rest duration of one joint moving `dist` rad under `v` and `a`.
@@ -144,7 +147,8 @@ impl Timing {
         let amax = cfg.max_joint_acceleration * s;
         let [hx, hy, hz] = cfg.home;
         let pose = down_pose(hx, hy, hz, hy.atan2(hx));
-        let home = elbow_up(&robot, &robot.ik(&pose))?.ok_or(TimingError::HomeUnreachable(cfg.home))?;
+        let home =
+            elbow_up(&robot, &robot.ik(&pose))?.ok_or(TimingError::HomeUnreachable(cfg.home))?;
         Ok(Timing {
             robot,
             cfg,
@@ -253,7 +257,12 @@ impl Timing {
                     .ok_or(first)?
             }
         };
-        Ok((q_above, q_contact, self.move_time(from, &q_above), t_descend))
+        Ok((
+            q_above,
+            q_contact,
+            self.move_time(from, &q_above),
+            t_descend,
+        ))
     }
 
     /// Timing of pick(object at `p`) and place at `q`, both on the table plane.
@@ -333,7 +342,10 @@ impl Timing {
 }
 
 fn max_abs_diff(a: &Joints, b: &Joints) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Picks the elbow-up solution: highest elbow, then highest wrist, then smallest joint angles.
@@ -420,14 +432,22 @@ mod tests {
         let m = model();
         let near = m.pick([-0.40, 0.05], [-0.40, 0.0]).unwrap();
         let far = m.pick([-0.40, 0.05], [-0.40, -0.28]).unwrap();
-        assert!(near.total() > 2.0, "two gripper seconds at least: {}", near.total());
+        assert!(
+            near.total() > 2.0,
+            "two gripper seconds at least: {}",
+            near.total()
+        );
         assert!(far.total() > near.total());
         let short = m.push([-0.30, 0.0], [-0.30, 0.05]).unwrap();
         let long = m.push([-0.30, 0.0], [-0.30, 0.25]).unwrap();
         assert!(short.total() > 0.0);
         assert!(long.total() > short.total());
         // The sweep runs at the tool speed.
-        let sweep = long.segments.iter().find(|s| s.motion == Motion::Sweep).unwrap();
+        let sweep = long
+            .segments
+            .iter()
+            .find(|s| s.motion == Motion::Sweep)
+            .unwrap();
         assert!(sweep.duration >= 0.25 / 0.1 - 1e-9);
     }
 
@@ -438,6 +458,9 @@ mod tests {
             m.pick([-2.0, 0.0], [-0.4, 0.0]),
             Err(Infeasible::Unreachable(Waypoint::Approach))
         );
-        assert_eq!(m.push([-0.3, 0.0], [-0.3, 0.0]), Err(Infeasible::DegenerateSweep));
+        assert_eq!(
+            m.push([-0.3, 0.0], [-0.3, 0.0]),
+            Err(Infeasible::DegenerateSweep)
+        );
     }
 }

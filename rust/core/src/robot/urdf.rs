@@ -41,8 +41,7 @@ pub struct Revolute {
 
 /// Parses URDF text and extracts the chain from `base` to `tip`.
 pub fn parse_chain(xml: &str, base: &str, tip: &str) -> Result<Chain, RobotError> {
-    let robot =
-        urdf_rs::read_from_string(xml).map_err(|e| RobotError::Malformed(e.to_string()))?;
+    let robot = urdf_rs::read_from_string(xml).map_err(|e| RobotError::Malformed(e.to_string()))?;
     extract_chain(&robot, base, tip)
 }
 
@@ -120,14 +119,13 @@ fn convert(joint: &urdf_rs::Joint) -> Result<ChainJoint, RobotError> {
         joint: name.clone(),
         reason,
     };
-    // `!(a < b)` also rejects NaN.
-    if !(lower < upper) {
+    if lower.is_nan() || upper.is_nan() || lower >= upper {
         return Err(invalid(format!(
             "lower {lower} is not below upper {upper}, so the joint cannot move"
         )));
     }
     let velocity = limit.velocity;
-    if !(velocity > 0.0 && velocity.is_finite()) {
+    if !velocity.is_finite() || velocity <= 0.0 {
         return Err(invalid(format!(
             "velocity {velocity} is not a positive finite number"
         )));
@@ -178,7 +176,10 @@ mod tests {
             ]
         );
         let elbow = chain.joints[3].revolute.as_ref().unwrap();
-        assert_eq!((elbow.lower, elbow.upper), (-std::f64::consts::PI, std::f64::consts::PI));
+        assert_eq!(
+            (elbow.lower, elbow.upper),
+            (-std::f64::consts::PI, std::f64::consts::PI)
+        );
         assert_eq!(elbow.velocity, std::f64::consts::PI);
         assert_eq!(chain.joints[3].origin.translation.vector.x, -0.425);
     }
@@ -191,11 +192,17 @@ mod tests {
             1,
         );
         let e = parse_chain(&prismatic, "base_link", "tool0").unwrap_err();
-        assert!(matches!(e, RobotError::NotSixRevolute(ref m) if m.contains("elbow_joint")), "{e}");
+        assert!(
+            matches!(e, RobotError::NotSixRevolute(ref m) if m.contains("elbow_joint")),
+            "{e}"
+        );
 
         let zero_axis = UR5_URDF.replacen(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 0 0"/>"#, 1);
         let e = parse_chain(&zero_axis, "base_link", "tool0").unwrap_err();
-        assert!(matches!(e, RobotError::Malformed(ref m) if m.contains("shoulder_pan_joint")), "{e}");
+        assert!(
+            matches!(e, RobotError::Malformed(ref m) if m.contains("shoulder_pan_joint")),
+            "{e}"
+        );
 
         let no_speed = UR5_URDF.replacen(
             r#"effort="28.0" velocity="3.141592653589793""#,
@@ -212,8 +219,15 @@ mod tests {
     #[test]
     fn a_broken_chain_names_the_orphan_link() {
         // Re-parent flange-tool0 onto a link that does not exist.
-        let orphan = UR5_URDF.replacen(r#"<parent link="flange"/>"#, r#"<parent link="nowhere"/>"#, 1);
+        let orphan = UR5_URDF.replacen(
+            r#"<parent link="flange"/>"#,
+            r#"<parent link="nowhere"/>"#,
+            1,
+        );
         let e = parse_chain(&orphan, "base_link", "tool0").unwrap_err();
-        assert!(matches!(e, RobotError::MissingLink(ref l) if l == "nowhere"), "{e}");
+        assert!(
+            matches!(e, RobotError::MissingLink(ref l) if l == "nowhere"),
+            "{e}"
+        );
     }
 }

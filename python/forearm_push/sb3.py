@@ -1,0 +1,137 @@
+"""The Rust batch env as a stable-baselines3 ``VecEnv`` (needs ``pip install
+forearm_push[sb3]``): same-step autoreset, ``terminal_observation`` and
+``TimeLimit.truncated`` in the infos, and ``env_method("action_masks")`` answered from the
+batch's mask buffer, so sb3-contrib's MaskablePPO trains on it unchanged."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
+
+from forearm_push._core import Batch
+from forearm_push.config import ConfigLike, load_config
+from forearm_push.envs.sort import ForearmPushSortEnv
+from forearm_push.vector import check_actions, seed_streams
+
+KINDS = ("pick", "push")
+
+
+class SortVecEnv(VecEnv):
+    """``num_envs`` sorting tasks stepped in parallel in Rust (``threads``: 0 = one per core).
+
+    ``seed(s)`` then ``reset()`` gives env i the episodes of a single env reset with seed
+    ``s + i``. Attributes set with ``set_attr`` are kept per env and read back by
+    ``get_attr``; other names are read from a prototype single env (spaces, config).
+    """
+
+    def __init__(
+        self, num_envs: int = 1, config: ConfigLike = None, threads: int = 0, **overrides: Any
+    ) -> None:
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.config = load_config(config, **overrides)
+        self._batch = Batch(self.config, int(num_envs), threads, "same_step")
+        self._prototype = ForearmPushSortEnv(self.config)
+        self._attrs: list[dict[str, Any]] = [{"render_mode": None} for _ in range(num_envs)]
+        self._actions: NDArray[np.int64] | None = None
+        self._started = False
+        super().__init__(
+            int(num_envs), self._prototype.observation_space, self._prototype.action_space
+        )
+
+    def reset(self) -> VecEnvObs:
+        seeds = self._seeds
+        if not self._started and all(s is None for s in seeds):
+            seeds = [int(s) for s in np.random.SeedSequence().generate_state(self.num_envs)]
+        self._batch.reset(seed_streams(list(seeds), self.num_envs))
+        self._reset_seeds()
+        self._reset_options()
+        self._started = True
+        return self._batch.obs()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = check_actions(
+            np.asarray(actions).reshape(-1), self.num_envs, int(self.action_space.n)
+        )
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_async() must come before step_wait()")
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        self._batch.step(self._actions)
+        self._actions = None
+        rewards, terminated, truncated = self._batch.results()
+        raw = self._batch.info()
+        dones = terminated | truncated
+        final = self._batch.final_obs() if dones.any() else None
+        infos: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            info = {
+                "duration": float(raw["duration"][i]),
+                "elapsed": float(raw["elapsed"][i]),
+                "action_valid": bool(raw["action_valid"][i]),
+                "action_kind": KINDS[raw["action_kind"][i]],
+                "action_object": int(raw["action_object"][i]),
+                "objects_moved": int(raw["objects_moved"][i]),
+                "sorted": int(raw["sorted"][i]),
+                "is_success": bool(raw["is_success"][i]),
+            }
+            if dones[i]:
+                assert final is not None
+                info["terminal_observation"] = final[i]
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            infos.append(info)
+        return self._batch.obs(), rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        """Nothing to release: the batch lives in this process."""
+
+    def action_masks(self) -> NDArray[np.bool_]:
+        """Masks of every env, shape (num_envs, 2 N), True where valid."""
+        return self._batch.action_masks()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        out = []
+        for i in self._get_indices(indices):
+            if attr_name in self._attrs[i]:
+                out.append(self._attrs[i][attr_name])
+            else:
+                out.append(getattr(self._prototype, attr_name))
+        return out
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for i in self._get_indices(indices):
+            self._attrs[i][attr_name] = value
+
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
+        if method_name == "action_masks":
+            idx = list(self._get_indices(indices))
+            return list(self._batch.action_masks()[idx])
+        raise AttributeError(
+            f"SortVecEnv has no per-env method {method_name!r}: only 'action_masks' is supported"
+        )
+
+    def env_is_wrapped(
+        self, wrapper_class: type[gym.Wrapper[Any, Any, Any, Any]], indices: VecEnvIndices = None
+    ) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]

@@ -1,0 +1,142 @@
+"""The Rust batch env as a Gymnasium ``VectorEnv``: ``gym.make_vec("forearm_push/Sort-v0",
+num_envs=N, vectorization_mode="vector_entry_point")``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from forearm_push._core import Batch
+from forearm_push.config import ConfigLike, config_dict, load_config
+from forearm_push.envs.sort import ForearmPushSortEnv, stream_seed
+
+INFO_KEYS = (
+    "duration",
+    "elapsed",
+    "action_valid",
+    "action_kind",
+    "action_object",
+    "objects_moved",
+    "sorted",
+    "is_success",
+)
+
+
+def seed_streams(seed: int | list[int | None] | None, n: int) -> list[int | None]:
+    """The core seed stream of each env: env i seeded with ``seed + i`` (or ``seed[i]``) gets
+    the stream that a single env ``reset(seed=seed + i)`` gets."""
+    if seed is None:
+        return [None] * n
+    seeds = [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"got {len(seeds)} seeds for {n} envs")
+    return [None if s is None else stream_seed(gym.utils.seeding.np_random(s)[0]) for s in seeds]
+
+
+def check_actions(actions: Any, n: int, n_actions: int) -> NDArray[np.int64]:
+    """Actions as an int64 array of shape (n,), or a ``ValueError`` naming the problem."""
+    a = np.asarray(actions)
+    if a.shape != (n,):
+        raise ValueError(f"actions must have shape ({n},), got {a.shape}")
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"actions must be integers, got dtype {a.dtype}")
+    bad = np.flatnonzero((a < 0) | (a >= n_actions))
+    if bad.size:
+        raise ValueError(
+            f"action {a[bad[0]]} of env {bad[0]} is outside the action space [0, {n_actions})"
+        )
+    return a.astype(np.int64)
+
+
+class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
+    """``num_envs`` sorting tasks stepped in parallel in Rust (``threads``: 0 = one per core).
+
+    NEXT_STEP autoreset: the step after an episode ends starts the next one (its action is
+    ignored, its reward 0, and every action is valid in that step's mask). ``infos`` are
+    dicts of arrays with ``_key`` masks. ``reset(seed=s)`` seeds env i with ``s + i``,
+    giving exactly the episodes of single envs reset with those seeds.
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: ConfigLike = None,
+        threads: int = 0,
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} is not supported")
+        self.config = load_config(config, **overrides)
+        # gym.make_vec passes the registered step limit; like the TimeLimit wrapper of a
+        # single env, the lower of it and task.max_steps truncates.
+        limit = config_dict(self.config)["task"]["max_steps"]
+        if max_episode_steps is not None and max_episode_steps < limit:
+            self.config = load_config(self.config, max_steps=max_episode_steps)
+        self.num_envs = int(num_envs)
+        self._batch = Batch(self.config, self.num_envs, threads, "next_step")
+        single = ForearmPushSortEnv(self.config)
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._n_actions = int(single.action_space.n)
+        self.render_mode = None
+        self._started = False
+
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        if options:
+            raise ValueError(f"options are not supported by the vector env, got {options!r}")
+        if seed is None and not self._started:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        super().reset(seed=seed if isinstance(seed, int) else None)
+        self._batch.reset(seed_streams(seed, self.num_envs))
+        self._started = True
+        return self._batch.obs(), {}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        self._batch.step(check_actions(actions, self.num_envs, self._n_actions))
+        rewards, terminated, truncated = self._batch.results()
+        raw = self._batch.info()
+        stepped = ~raw["reset"]
+        infos: dict[str, Any] = {}
+        for key in INFO_KEYS:
+            infos[key] = raw[key]
+            infos[f"_{key}"] = stepped
+        return self._batch.obs(), rewards, terminated, truncated, infos
+
+    def action_masks(self) -> NDArray[np.bool_]:
+        """Masks of every env, shape (num_envs, 2 N), True where valid."""
+        return self._batch.action_masks()
+
+    def positions(self, i: int) -> NDArray[np.float64]:
+        """Object centres of env ``i``."""
+        return self._batch.positions(i)

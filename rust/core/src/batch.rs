@@ -1,0 +1,355 @@
+//! Many tasks stepped in parallel on a thread pool, writing into preallocated buffers.
+//!
+//! Each env owns its seed stream, and envs never share state, so results are bit-identical
+//! whatever the thread count, and identical to the same tasks stepped one by one.
+
+use crate::task::{ActionKind, Model, Status, Task, TaskError};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// When a finished env starts its next episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// On the step after the one that ended it, ignoring that step's action (Gymnasium's
+    /// default): that step returns the new episode's first observation, reward 0.
+    NextStep,
+    /// In the step that ended it (stable-baselines3): the final observation is kept in
+    /// [`Buffers::final_obs`] and the returned one starts the next episode.
+    SameStep,
+}
+
+/// Why a batch call failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BatchError {
+    /// Zero envs.
+    #[error("a batch needs at least one env")]
+    Empty,
+    /// The thread pool could not be built.
+    #[error("cannot build a pool of {threads} threads: {message}")]
+    ThreadPool {
+        /// Threads asked for.
+        threads: usize,
+        /// The OS error.
+        message: String,
+    },
+    /// Input of the wrong length.
+    #[error("{what} has length {got}, expected {expected}")]
+    Length {
+        /// Which input.
+        what: &'static str,
+        /// Its length.
+        got: usize,
+        /// The number of envs.
+        expected: usize,
+    },
+    /// One env failed.
+    #[error("env {index}: {error}")]
+    Env {
+        /// Which env.
+        index: usize,
+        /// Its error.
+        error: TaskError,
+    },
+}
+
+/// Per-env step results, one entry (or one row) per env; overwritten by every call.
+#[derive(Debug, Clone, Default)]
+pub struct Buffers {
+    /// Observations, `n_envs x obs_len`.
+    pub obs: Vec<f32>,
+    /// Action masks, `n_envs x n_actions`.
+    pub masks: Vec<bool>,
+    /// Rewards.
+    pub rewards: Vec<f64>,
+    /// Episode ended by the task (success, fallen, stuck).
+    pub terminated: Vec<bool>,
+    /// Episode cut by the step limit.
+    pub truncated: Vec<bool>,
+    /// The step was an autoreset (NextStep: no action was taken).
+    pub reset: Vec<bool>,
+    /// Action duration (s).
+    pub duration: Vec<f64>,
+    /// Seconds spent in the episode, as of the returned step.
+    pub elapsed: Vec<f64>,
+    /// Whether the action was valid.
+    pub action_valid: Vec<bool>,
+    /// 0 pick, 1 push.
+    pub action_kind: Vec<u8>,
+    /// The action's object slot.
+    pub action_object: Vec<u32>,
+    /// Objects the action moved.
+    pub objects_moved: Vec<u32>,
+    /// Sorted objects after the step.
+    pub sorted: Vec<u32>,
+    /// All sorted.
+    pub is_success: Vec<bool>,
+    /// SameStep only: the observation that ended the episode, `n_envs x obs_len` (rows of
+    /// envs that did not finish are left as they were).
+    pub final_obs: Vec<f32>,
+}
+
+/// N tasks of one model on a thread pool.
+pub struct Batch {
+    tasks: Vec<Task>,
+    /// Envs whose episode ended in the last step (NextStep resets them on the next).
+    done: Vec<bool>,
+    pool: rayon::ThreadPool,
+    autoreset: Autoreset,
+    buffers: Buffers,
+}
+
+/// One env's slice of every buffer.
+struct Row<'a> {
+    obs: &'a mut [f32],
+    masks: &'a mut [bool],
+    final_obs: &'a mut [f32],
+}
+
+impl Batch {
+    /// `n_envs` tasks of `model` on `threads` threads (0: one per core).
+    pub fn new(
+        model: Arc<Model>,
+        n_envs: usize,
+        threads: usize,
+        autoreset: Autoreset,
+    ) -> Result<Batch, BatchError> {
+        if n_envs == 0 {
+            return Err(BatchError::Empty);
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| BatchError::ThreadPool {
+                threads,
+                message: e.to_string(),
+            })?;
+        let tasks: Vec<Task> = (0..n_envs).map(|_| Task::new(model.clone())).collect();
+        let (obs_len, n_actions) = (tasks[0].obs_len(), tasks[0].n_actions());
+        let buffers = Buffers {
+            obs: vec![0.0; n_envs * obs_len],
+            masks: vec![false; n_envs * n_actions],
+            rewards: vec![0.0; n_envs],
+            terminated: vec![false; n_envs],
+            truncated: vec![false; n_envs],
+            reset: vec![false; n_envs],
+            duration: vec![0.0; n_envs],
+            elapsed: vec![0.0; n_envs],
+            action_valid: vec![false; n_envs],
+            action_kind: vec![0; n_envs],
+            action_object: vec![0; n_envs],
+            objects_moved: vec![0; n_envs],
+            sorted: vec![0; n_envs],
+            is_success: vec![false; n_envs],
+            final_obs: vec![0.0; n_envs * obs_len],
+        };
+        Ok(Batch {
+            tasks,
+            done: vec![false; n_envs],
+            pool,
+            autoreset,
+            buffers,
+        })
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Always false: a batch has at least one env.
+    pub fn is_empty(&self) -> bool {
+        self.tasks.is_empty()
+    }
+
+    /// Threads in the pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// The envs, to read their tables.
+    pub fn tasks(&self) -> &[Task] {
+        &self.tasks
+    }
+
+    /// The buffers of the last call.
+    pub fn buffers(&self) -> &Buffers {
+        &self.buffers
+    }
+
+    fn check_len(&self, what: &'static str, got: usize) -> Result<(), BatchError> {
+        if got == self.len() {
+            Ok(())
+        } else {
+            Err(BatchError::Length {
+                what,
+                got,
+                expected: self.len(),
+            })
+        }
+    }
+
+    /// Resets every env: `seeds[i]` restarts env i's seed stream (`None` continues it).
+    /// Writes observations and masks.
+    pub fn reset(&mut self, seeds: &[Option<u64>]) -> Result<(), BatchError> {
+        self.check_len("seeds", seeds.len())?;
+        let obs_len = self.tasks[0].obs_len();
+        let n_actions = self.tasks[0].n_actions();
+        let b = &mut self.buffers;
+        let tasks = &mut self.tasks;
+        self.pool.install(|| {
+            tasks
+                .par_iter_mut()
+                .zip(b.obs.par_chunks_mut(obs_len))
+                .zip(b.masks.par_chunks_mut(n_actions))
+                .zip(seeds.par_iter())
+                .enumerate()
+                .try_for_each(|(index, (((task, obs), masks), &seed))| {
+                    task.reset(seed)
+                        .map_err(|error| BatchError::Env { index, error })?;
+                    task.write_obs(obs);
+                    task.write_masks(masks);
+                    Ok(())
+                })
+        })?;
+        self.done.fill(false);
+        b.reset.fill(true);
+        Ok(())
+    }
+
+    /// Steps every env with its action, autoresetting finished ones as configured.
+    /// Writes every buffer. On an error (an out-of-range action, or a masked one under
+    /// `invalid_action = "raise"`) no env has stepped.
+    pub fn step(&mut self, actions: &[i64]) -> Result<(), BatchError> {
+        self.check_len("actions", actions.len())?;
+        // Check every action first, so a bad one leaves every env as it was.
+        for (index, (task, &a)) in self.tasks.iter_mut().zip(actions).enumerate() {
+            let checked = if self.done[index] && self.autoreset == Autoreset::NextStep {
+                task.decode(a).map(|_| ())
+            } else {
+                task.check(a).map(|_| ())
+            };
+            checked.map_err(|error| BatchError::Env { index, error })?;
+        }
+        let obs_len = self.tasks[0].obs_len();
+        let n_actions = self.tasks[0].n_actions();
+        let autoreset = self.autoreset;
+        let b = &mut self.buffers;
+        let rows = b
+            .obs
+            .chunks_mut(obs_len)
+            .zip(b.masks.chunks_mut(n_actions))
+            .zip(b.final_obs.chunks_mut(obs_len))
+            .map(|((obs, masks), final_obs)| Row {
+                obs,
+                masks,
+                final_obs,
+            })
+            .collect::<Vec<_>>();
+        let scalars = self
+            .tasks
+            .iter_mut()
+            .zip(self.done.iter_mut())
+            .zip(actions)
+            .zip(rows)
+            .collect::<Vec<_>>();
+        let results: Vec<Result<Scalars, TaskError>> = self.pool.install(|| {
+            scalars
+                .into_par_iter()
+                .map(|(((task, done), &a), row)| step_one(task, done, a, row, autoreset))
+                .collect()
+        });
+        for (i, r) in results.into_iter().enumerate() {
+            let s = r.map_err(|error| BatchError::Env { index: i, error })?;
+            b.rewards[i] = s.reward;
+            b.terminated[i] = s.terminated;
+            b.truncated[i] = s.truncated;
+            b.reset[i] = s.reset;
+            b.duration[i] = s.duration;
+            b.elapsed[i] = s.elapsed;
+            b.action_valid[i] = s.action_valid;
+            b.action_kind[i] = s.action_kind;
+            b.action_object[i] = s.action_object;
+            b.objects_moved[i] = s.objects_moved;
+            b.sorted[i] = s.sorted;
+            b.is_success[i] = s.is_success;
+        }
+        Ok(())
+    }
+}
+
+struct Scalars {
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    reset: bool,
+    duration: f64,
+    elapsed: f64,
+    action_valid: bool,
+    action_kind: u8,
+    action_object: u32,
+    objects_moved: u32,
+    sorted: u32,
+    is_success: bool,
+}
+
+fn step_one(
+    task: &mut Task,
+    done: &mut bool,
+    action: i64,
+    row: Row<'_>,
+    autoreset: Autoreset,
+) -> Result<Scalars, TaskError> {
+    if *done && autoreset == Autoreset::NextStep {
+        task.reset(None)?;
+        *done = false;
+        task.write_obs(row.obs);
+        task.write_masks(row.masks);
+        return Ok(Scalars {
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            reset: true,
+            duration: 0.0,
+            elapsed: 0.0,
+            action_valid: true,
+            action_kind: 0,
+            action_object: 0,
+            objects_moved: 0,
+            sorted: task.sorted_count() as u32,
+            is_success: false,
+        });
+    }
+    let r = task.step(action)?;
+    let terminated = r.status != Status::Running;
+    let out = Scalars {
+        reward: r.reward,
+        terminated,
+        truncated: r.truncated,
+        reset: false,
+        duration: r.outcome.duration,
+        elapsed: task.elapsed(),
+        action_valid: r.outcome.valid(),
+        action_kind: u8::from(r.outcome.action.kind == ActionKind::Push),
+        action_object: r.outcome.action.object as u32,
+        objects_moved: r.outcome.moved.len() as u32,
+        sorted: task.sorted_count() as u32,
+        is_success: r.status == Status::Success,
+    };
+    let finished = terminated || r.truncated;
+    match (finished, autoreset) {
+        (true, Autoreset::SameStep) => {
+            task.write_obs(row.final_obs);
+            task.reset(None)?;
+        }
+        (true, Autoreset::NextStep) => *done = true,
+        (false, _) => {}
+    }
+    task.write_obs(row.obs);
+    if *done {
+        // The next action is ignored: any is fine, and an all-false mask breaks samplers.
+        row.masks.fill(true);
+    } else {
+        task.write_masks(row.masks);
+    }
+    Ok(out)
+}

@@ -1,0 +1,136 @@
+//! `forearm_push._core.Batch`: N tasks stepped in parallel with the GIL released.
+
+use crate::config::PyConfig;
+use crate::env::model;
+use crate::errors::InvalidActionError;
+use forearm_push_core::batch::{Autoreset, Batch, BatchError};
+use forearm_push_core::task::TaskError;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// N sorting tasks on a thread pool: the Rust side of the vector envs.
+#[pyclass(name = "Batch", module = "forearm_push._core")]
+pub struct PyBatch {
+    batch: Batch,
+}
+
+fn to_py(e: BatchError) -> PyErr {
+    match &e {
+        BatchError::Env {
+            error: TaskError::ActionOutOfRange { .. } | TaskError::InvalidAction { .. },
+            ..
+        } => InvalidActionError::new_err(e.to_string()),
+        BatchError::ThreadPool { .. } => PyRuntimeError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+fn rows<'py, T: numpy::Element + Copy>(py: Python<'py>, flat: &[T], n: usize) -> Bound<'py, PyArray2<T>> {
+    PyArray1::from_slice(py, flat)
+        .reshape([n, flat.len() / n])
+        .expect("n rows of equal length")
+}
+
+#[pymethods]
+impl PyBatch {
+    /// `n_envs` tasks on `threads` threads (0: one per core); `autoreset` is
+    /// "next_step" (Gymnasium) or "same_step" (stable-baselines3).
+    #[new]
+    #[pyo3(signature = (config, n_envs, threads=0, autoreset="next_step"))]
+    fn new(config: PyRef<'_, PyConfig>, n_envs: usize, threads: usize, autoreset: &str) -> PyResult<PyBatch> {
+        let autoreset = match autoreset {
+            "next_step" => Autoreset::NextStep,
+            "same_step" => Autoreset::SameStep,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "autoreset must be \"next_step\" or \"same_step\", not {other:?}"
+                )))
+            }
+        };
+        if n_envs == 0 {
+            return Err(PyValueError::new_err("num_envs must be at least 1, got 0"));
+        }
+        let batch = Batch::new(model(&config)?, n_envs, threads, autoreset).map_err(to_py)?;
+        Ok(PyBatch { batch })
+    }
+
+    /// Resets every env; `seeds[i]` restarts env i's seed stream, None continues it.
+    fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<u64>>) -> PyResult<()> {
+        let batch = &mut self.batch;
+        py.detach(|| batch.reset(&seeds)).map_err(to_py)
+    }
+
+    /// Steps every env (int64 actions, one per env).
+    fn step(&mut self, py: Python<'_>, actions: PyReadonlyArray1<'_, i64>) -> PyResult<()> {
+        let actions = actions.as_slice()?.to_vec();
+        let batch = &mut self.batch;
+        py.detach(|| batch.step(&actions)).map_err(to_py)
+    }
+
+    /// Observations of the last call, (n, obs_len) float32 (a fresh copy).
+    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        rows(py, &self.batch.buffers().obs, self.batch.len())
+    }
+
+    /// SameStep: the observations that ended episodes in the last step, (n, obs_len).
+    fn final_obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        rows(py, &self.batch.buffers().final_obs, self.batch.len())
+    }
+
+    /// Action masks of the last call, (n, 2 N) bool.
+    fn action_masks<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        rows(py, &self.batch.buffers().masks, self.batch.len())
+    }
+
+    /// Rewards, terminated and truncated flags of the last step.
+    fn results<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>) {
+        let b = self.batch.buffers();
+        (
+            PyArray1::from_slice(py, &b.rewards),
+            PyArray1::from_slice(py, &b.terminated),
+            PyArray1::from_slice(py, &b.truncated),
+        )
+    }
+
+    /// Per-env info arrays of the last call.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let b = self.batch.buffers();
+        let d = PyDict::new(py);
+        d.set_item("duration", PyArray1::from_slice(py, &b.duration))?;
+        d.set_item("elapsed", PyArray1::from_slice(py, &b.elapsed))?;
+        d.set_item("action_valid", PyArray1::from_slice(py, &b.action_valid))?;
+        d.set_item("action_kind", PyArray1::from_slice(py, &b.action_kind))?;
+        d.set_item("action_object", PyArray1::from_slice(py, &b.action_object))?;
+        d.set_item("objects_moved", PyArray1::from_slice(py, &b.objects_moved))?;
+        d.set_item("sorted", PyArray1::from_slice(py, &b.sorted))?;
+        d.set_item("is_success", PyArray1::from_slice(py, &b.is_success))?;
+        d.set_item("reset", PyArray1::from_slice(py, &b.reset))?;
+        Ok(d)
+    }
+
+    /// Object centres of env `i`, (n_i, 2).
+    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let task = self
+            .batch
+            .tasks()
+            .get(i)
+            .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
+        Ok(crate::conv::points_array(py, &task.scene().positions))
+    }
+
+    /// Number of envs.
+    fn __len__(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// Threads in the pool.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.batch.threads()
+    }
+}

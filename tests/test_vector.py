@@ -1,0 +1,141 @@
+"""The Rust batch env behind Gymnasium's VectorEnv: same results as single envs, whatever
+the thread count; NEXT_STEP autoreset; bad input."""
+
+from __future__ import annotations
+
+import forearm_push
+import gymnasium as gym
+import numpy as np
+import pytest
+from forearm_push.vector import INFO_KEYS, SortVectorEnv
+
+ID = forearm_push.registration.SORT_V0
+N = 6
+
+
+def actions_for(masks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    return np.array([rng.choice(np.flatnonzero(m)) for m in masks], dtype=np.int64)
+
+
+def run_vector(threads: int, steps: int) -> list[tuple[bytes, ...]]:
+    env = SortVectorEnv(N, threads=threads, max_episode_steps=40)
+    obs, _ = env.reset(seed=100)
+    rng = np.random.default_rng(0)
+    out = [(obs.tobytes(), env.action_masks().tobytes())]
+    for _ in range(steps):
+        obs, rew, term, trunc, info = env.step(actions_for(env.action_masks(), rng))
+        out.append(
+            (
+                obs.tobytes(),
+                rew.tobytes(),
+                term.tobytes(),
+                trunc.tobytes(),
+                env.action_masks().tobytes(),
+                *(np.asarray(info[k], dtype=np.float64).tobytes() for k in INFO_KEYS),
+                info["_duration"].tobytes(),
+            )
+        )
+    return out
+
+
+def run_singles(steps: int) -> list[tuple[bytes, ...]]:
+    """N single envs seeded 100 + i, autoreset on the next step as NEXT_STEP says."""
+    envs = [gym.make(ID).unwrapped for _ in range(N)]
+    obs = np.stack([e.reset(seed=100 + i)[0] for i, e in enumerate(envs)])
+    masks = np.stack([e.action_masks() for e in envs])
+    rng = np.random.default_rng(0)
+    out = [(obs.tobytes(), masks.tobytes())]
+    done = [False] * N
+    for _ in range(steps):
+        actions = actions_for(masks, rng)
+        rows = []
+        for i, e in enumerate(envs):
+            if done[i]:
+                o, _ = e.reset()
+                info = {"duration": 0.0, "elapsed": 0.0, "action_valid": True, "action_kind": 0,
+                        "action_object": 0, "objects_moved": 0, "sorted": e._core.sorted,
+                        "is_success": False}  # fmt: skip
+                rows.append((o, 0.0, False, False, info, False))
+                done[i] = False
+                continue
+            o, r, te, tr, info = e.step(int(actions[i]))
+            tr = tr or e._core.steps >= 40
+            info["action_kind"] = int(info["action_kind"] == "push")
+            rows.append((o, r, te, tr, info, True))
+            done[i] = te or tr
+        obs = np.stack([r[0] for r in rows])
+        masks = np.stack(
+            [np.ones(20, bool) if done[i] else e.action_masks() for i, e in enumerate(envs)]
+        )
+        out.append(
+            (
+                obs.tobytes(),
+                np.array([r[1] for r in rows], dtype=np.float64).tobytes(),
+                np.array([r[2] for r in rows]).tobytes(),
+                np.array([r[3] for r in rows]).tobytes(),
+                masks.tobytes(),
+                *(np.array([r[4][k] for r in rows], dtype=np.float64).tobytes() for k in INFO_KEYS),
+                np.array([r[5] for r in rows]).tobytes(),
+            )
+        )
+    return out
+
+
+def test_batch_matches_single_envs_bit_for_bit_on_any_thread_count() -> None:
+    one, two = run_vector(1, 500), run_vector(2, 500)
+    assert one == two
+    singles = run_singles(500)
+    assert len(singles) == len(one)
+    for t, (a, b) in enumerate(zip(one, singles, strict=True)):
+        assert a == b, f"step {t} differs"
+
+
+def test_make_vec_gives_the_batch_env() -> None:
+    env = gym.make_vec(ID, num_envs=3, vectorization_mode="vector_entry_point")
+    assert isinstance(env, SortVectorEnv)
+    assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    obs, _info = env.reset(seed=0)
+    assert obs.shape == (3, 46) and obs.dtype == np.float32
+    assert env.observation_space.contains(obs)
+    assert env.action_masks().shape == (3, 20)
+    action = env.action_space.sample()
+    assert env.action_space.contains(action)
+
+
+def test_next_step_autoreset() -> None:
+    env = SortVectorEnv(2, n_objects=[3, 3])
+    env.reset(seed=1)
+    scene = [env.positions(i).copy() for i in range(2)]
+    # Pick every object of env 0; env 1 does the same.
+    for step in range(3):
+        _, rew, term, _, info = env.step(np.array([step, step]))
+    assert term.all() and info["is_success"].all() and (rew < 0).all()
+    obs, rew, term, _, info = env.step(np.array([0, 0]))
+    assert not term.any() and (rew == 0).all() and not info["_duration"].any()
+    assert env.action_masks()[:, :3].all()
+    assert not np.array_equal(env.positions(0), scene[0]), "a new episode started"
+    assert env.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize(
+    ("actions", "match"),
+    [
+        (np.array([0, 1, 2]), "shape"),
+        (np.array([[0, 1]]), "shape"),
+        (np.array([0.0, 1.0]), "integers"),
+        (np.array([0, 20]), "outside"),
+        (np.array([-1, 0]), "outside"),
+    ],
+)
+def test_bad_actions_raise_and_env_still_works(actions: np.ndarray, match: str) -> None:
+    env = SortVectorEnv(2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    env.step(np.array([0, 0]))
+
+
+def test_bad_num_envs_raise() -> None:
+    for bad in (0, -2):
+        with pytest.raises(ValueError, match="num_envs"):
+            SortVectorEnv(bad)
