@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import forearm_push
 import gymnasium as gym
 import pytest
+
+import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
 
 

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import warnings
 
-import forearm_push
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
+
+import forearm_push
 from forearm_push import InvalidActionError, SceneError
 from forearm_push.envs.sort import ForearmPushSortEnv
-from gymnasium.utils.env_checker import check_env
 
 ID = forearm_push.registration.SORT_V0
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+
 from forearm_push.cli import main
 from forearm_push.experiment import METHODS, Settings
 
@@ -35,6 +36,7 @@ def test_experiment_writes_valid_outputs(tmp_path: Path) -> None:
 
 def test_same_scenes_for_every_method(tmp_path: Path) -> None:
     import gymnasium as gym
+
     from forearm_push.experiment import scene_seed
     from forearm_push.registration import SORT_V0
 

@@ -3,10 +3,11 @@ scenes, and single vs batched agreement."""
 
 from __future__ import annotations
 
-import forearm_push
 import gymnasium as gym
 import numpy as np
 import pytest
+
+import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.policies import (
     GreedyPolicy,

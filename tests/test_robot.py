@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from forearm_push import UrdfError
 from forearm_push.robot import UR5
 

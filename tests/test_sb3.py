@@ -9,11 +9,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3", reason="install forearm_push[sb3]")
 
-from forearm_push.envs.sort import ForearmPushSortEnv
-from forearm_push.sb3 import SortVecEnv
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import VecMonitor
+
+from forearm_push.envs.sort import ForearmPushSortEnv
+from forearm_push.sb3 import SortVecEnv
 
 
 def test_single_env_passes_sb3_check_env() -> None:

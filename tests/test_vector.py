@@ -3,10 +3,11 @@ the thread count; NEXT_STEP autoreset; bad input."""
 
 from __future__ import annotations
 
-import forearm_push
 import gymnasium as gym
 import numpy as np
 import pytest
+
+import forearm_push
 from forearm_push.vector import INFO_KEYS, SortVectorEnv
 
 ID = forearm_push.registration.SORT_V0

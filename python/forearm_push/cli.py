@@ -87,7 +87,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_exp.add_argument("--out", default=None, help="output folder")
     p_exp.add_argument("--config", default=None, help="env config TOML of keys that differ")
     p_exp.add_argument("--no-progress", action="store_true")
+    p_bench = sub.add_parser("bench", help="rollout and planner throughput")
+    p_bench.add_argument("--counts", type=int, nargs="+", default=[3, 6, 10])
+    p_bench.add_argument("--num-envs", type=int, default=64)
+    p_bench.add_argument("--seconds", type=float, default=2.0, help="per measurement")
+    p_bench.add_argument("--json", default=None, help="write the numbers here")
     args = parser.parse_args(argv)
+    if args.command == "bench":
+        from forearm_push import bench
+
+        bench.main(args.counts, args.num_envs, args.seconds, args.json)
+        return 0
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)
     if args.command == "experiment":

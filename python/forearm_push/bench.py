@@ -1,0 +1,156 @@
+"""``forearm-push bench``: rollout throughput of the single env, the Rust batch env on 1 and
+2 threads, Gymnasium's ``AsyncVectorEnv`` over the single env, and the greedy planner."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from forearm_push.policies import GreedyPolicy
+from forearm_push.registration import SORT_V0
+from forearm_push.vector import SortVectorEnv
+
+
+def random_valid(masks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One uniformly random valid action per row of ``masks``."""
+    return np.asarray((rng.random(masks.shape) * masks).argmax(axis=-1), dtype=np.int64)
+
+
+def rate(run: Callable[[], int], seconds: float) -> float:
+    """Calls ``run`` (which returns how many steps it took) for about ``seconds``; steps/s."""
+    run()  # warm up
+    steps, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        steps += run()
+    return steps / elapsed
+
+
+def single_env(n: int, seconds: float) -> float:
+    env = gym.make(SORT_V0, n_objects=[n, n]).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def run() -> int:
+        _, _, terminated, truncated, _ = env.step(int(random_valid(env.action_masks(), rng)))
+        if terminated or truncated:
+            env.reset()
+        return 1
+
+    return rate(run, seconds)
+
+
+def batch_env(n: int, num_envs: int, threads: int, seconds: float) -> float:
+    env = SortVectorEnv(num_envs, threads=threads, n_objects=[n, n])
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def run() -> int:
+        env.step(random_valid(env.action_masks(), rng))
+        return num_envs
+
+    return rate(run, seconds)
+
+
+def async_env(n: int, num_envs: int, seconds: float) -> float:
+    env = gym.vector.AsyncVectorEnv(
+        [lambda: gym.make(SORT_V0, n_objects=[n, n]) for _ in range(num_envs)],
+        autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
+    )
+    try:
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+
+        def run() -> int:
+            masks = np.stack(env.call("action_masks"))
+            env.step(random_valid(masks, rng))
+            return num_envs
+
+        return rate(run, seconds)
+    finally:
+        env.close()
+
+
+def overheads(seconds: float) -> dict[str, float]:
+    """Microseconds per step of the Python layers on a masked action (the core does nothing
+    but charge the penalty), against the core's own call."""
+    env = gym.make(SORT_V0, n_objects=[3, 3]).unwrapped
+    env.reset(seed=0)
+    empty = env.slots - 1  # an empty slot: always masked
+    core_rate = rate(lambda: (env._core.step(empty), 1)[1], seconds)
+    env_rate = rate(lambda: (env.step(empty), 1)[1], seconds)
+    vec = SortVectorEnv(64, n_objects=[3, 3], max_steps=10**6)
+    vec.reset(seed=0)
+    actions = np.full(64, empty, dtype=np.int64)
+    vec_rate = rate(lambda: (vec.step(actions), 64)[1], seconds)
+    return {
+        "core_step_us": 1e6 / core_rate,
+        "env_step_us": 1e6 / env_rate,
+        "env_overhead_us": 1e6 / env_rate - 1e6 / core_rate,
+        "vector_per_env_step_us_n64": 1e6 / vec_rate,
+    }
+
+
+def greedy(n: int, batch: int, seconds: float) -> tuple[float, float]:
+    """Greedy decisions/s, one observation at a time and as a batch."""
+    env = gym.make(SORT_V0, n_objects=[n, n])
+    obs = np.stack([env.reset(seed=s)[0] for s in range(batch)])
+    policy = GreedyPolicy()
+    single = rate(lambda: (policy.predict(obs[0]), 1)[1], seconds)
+    batched = rate(lambda: (policy.predict(obs), batch)[1], seconds)
+    return single, batched
+
+
+def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None) -> dict[str, Any]:
+    """Measure, print a table, optionally write JSON."""
+    rows = []
+    for n in counts:
+        one = batch_env(n, num_envs, 1, seconds)
+        two = batch_env(n, num_envs, 2, seconds)
+        g1, gb = greedy(n, num_envs, seconds)
+        rows.append({
+            "n": n,
+            "single_env_steps_per_s": single_env(n, seconds),
+            "batch_1_thread_steps_per_s": one,
+            "batch_2_threads_steps_per_s": two,
+            "thread_scaling": two / one,
+            "async_2_workers_steps_per_s": async_env(n, 2, seconds),
+            "greedy_decisions_per_s": g1,
+            "greedy_batched_decisions_per_s": gb,
+        })  # fmt: skip
+    for r in rows:
+        r["batch_vs_async"] = r["batch_2_threads_steps_per_s"] / r["async_2_workers_steps_per_s"]
+    result = {"num_envs": num_envs, "rows": rows, "overheads": overheads(seconds)}
+    table = Table(title=f"steps/s (random valid actions), batch of {num_envs} envs")
+    columns = [
+        ("n", "n"),
+        ("single", "single_env_steps_per_s"),
+        ("batch 1T", "batch_1_thread_steps_per_s"),
+        ("batch 2T", "batch_2_threads_steps_per_s"),
+        ("2T/1T", "thread_scaling"),
+        ("async 2W", "async_2_workers_steps_per_s"),
+        ("batch/async", "batch_vs_async"),
+        ("greedy/s", "greedy_decisions_per_s"),
+        ("greedy batched/s", "greedy_batched_decisions_per_s"),
+    ]
+    for title, _ in columns:
+        table.add_column(title, justify="right")
+    for r in rows:
+        table.add_row(
+            *(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for _, k in columns)
+        )
+    console = Console()
+    console.print(table)
+    for k, v in result["overheads"].items():
+        console.print(f"{k}: {v:.2f}")
+    if json_path:
+        Path(json_path).write_text(json.dumps(result, indent=2))
+        console.print(f"wrote {json_path}")
+    return result
