@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
+# render_mode="human" opens its window on SDL's dummy driver: CI has no display.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
 import gymnasium as gym
 import pytest
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from forearm_push._core import SceneError, SortCore, TaskState
 from forearm_push.config import ConfigLike, config_dict, load_config
 
-ObsType = NDArray[np.float32]
+ObsType = NDArray[np.float32] | NDArray[np.uint8] | dict[str, NDArray[Any]]
 
 
 class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
@@ -61,6 +61,11 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     the workspace along -x); positions beyond the bounds (only objects fallen off the table)
     are clipped to them.
 
+    With ``obs_mode="pixels"`` (config ``task.obs_mode``) the observation is instead the
+    top-down image ``Box(0, 255, (render.pixel_height, render.pixel_width, 3), uint8)``
+    (84 x 84 by default), and with ``"state+pixels"`` a ``Dict`` of both under ``"state"``
+    and ``"pixels"``.
+
     ## Rewards
 
     Minus the action's duration in seconds, so the undiscounted return is minus the task
@@ -97,7 +102,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     | Parameter   | Type                    | Default | Description                              |
     |-------------|-------------------------|---------|------------------------------------------|
     | config      | path, dict, Config, None | None   | keys that differ from configs/paper.toml |
-    | render_mode | None                    | None    | no render modes yet                      |
+    | render_mode | "rgb_array", "human", None | None | top-down frames; human needs pygame |
     | **overrides | any                     |         | ``key`` or ``section.key`` = value       |
 
     ``info`` holds ``duration``, ``elapsed``, ``action_kind``, ``action_object``,
@@ -108,12 +113,21 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     ``get_state()`` / ``set_state(state)`` (the whole state, generator included), and the
     table as ``positions``, ``colors``, ``goals``.
 
+    ## Vectorized environment
+
+    ``gym.make_vec("forearm_push/Sort-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+    returns ``forearm_push.vector.SortVectorEnv``: N tasks stepped in parallel in Rust,
+    NEXT_STEP autoreset, ``action_masks()`` of shape (N, 2 N_slots), and env i seeded
+    ``seed + i`` replaying exactly the single env reset with that seed. For
+    stable-baselines3, ``forearm_push.sb3.SortVecEnv`` is the same batch with same-step
+    autoreset.
+
     ## Version History
 
     * v0: Initial version.
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 4}  # noqa: RUF012
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(
         self,
@@ -132,9 +146,18 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         self.slots: int = self._core.slots
         self.action_space = spaces.Discrete(2 * self.slots)
         low, high = self._core.obs_bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        state_space = spaces.Box(low, high, dtype=np.float32)
+        r = cfg["render"]
+        pixel_space = spaces.Box(0, 255, (r["pixel_height"], r["pixel_width"], 3), np.uint8)
+        self.obs_mode: str = cfg["task"]["obs_mode"]
+        self.observation_space: spaces.Space[Any] = {
+            "state": state_space,
+            "pixels": pixel_space,
+            "state+pixels": spaces.Dict({"state": state_space, "pixels": pixel_space}),
+        }[self.obs_mode]
         self._goal_radius = float(cfg["scene"]["goal_radius"])
         self._started = False
+        self._window: Any = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -151,14 +174,63 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         else:
             self._core.reset_to(*_scene_arrays(scene), stream)
         self._started = True
-        return self._core.obs(), self._info()
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), self._info()
 
     def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
         reward, terminated, truncated, info = self._core.step(self._action_index(action))
         del info["positions"]
-        return self._core.obs(), reward, terminated, truncated, info
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), reward, terminated, truncated, info
+
+    def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
+        """``rgb_array``: the top-down frame (render.height, render.width, 3) uint8; ``human``:
+        shows it in a window (needs pygame); ``None``: nothing."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        frame = self._core.render()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            pygame.quit()
+            self._window = None
+
+    def _show(self, frame: NDArray[np.uint8]) -> None:
+        try:
+            import pygame
+        except ImportError as e:
+            raise gym.error.DependencyNotInstalled(
+                'render_mode="human" needs pygame: pip install "forearm_push[human]"'
+            ) from e
+        if self._window is None:
+            pygame.init()
+            pygame.display.init()
+            self._window = pygame.display.set_mode(frame.shape[1::-1])
+            self._clock = pygame.time.Clock()
+        surface = pygame.surfarray.make_surface(frame.swapaxes(0, 1))
+        self._window.blit(surface, (0, 0))
+        pygame.event.pump()
+        pygame.display.flip()
+        self._clock.tick(self.metadata["render_fps"])
+
+    def _obs(self) -> ObsType:
+        if self.obs_mode == "state":
+            return self._core.obs()
+        if self.obs_mode == "pixels":
+            return self._core.pixels()
+        return {"state": self._core.obs(), "pixels": self._core.pixels()}
 
     def action_masks(self) -> NDArray[np.bool_]:
         """Boolean mask over the 2 N actions, True where the action is valid now."""

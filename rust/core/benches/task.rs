@@ -66,7 +66,10 @@ fn decisions(c: &mut Criterion) {
         t.write_obs(&mut obs);
         for (name, kind) in [
             ("greedy", PlannerKind::Greedy),
-            ("lookahead_d2_b3", PlannerKind::Lookahead { depth: 2, beam: 3 }),
+            (
+                "lookahead_d2_b3",
+                PlannerKind::Lookahead { depth: 2, beam: 3 },
+            ),
         ] {
             let mut planner = Planner::new(model(n), kind, 0).unwrap();
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {

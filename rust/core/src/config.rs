@@ -179,6 +179,41 @@ pub enum InvalidAction {
     Raise,
 }
 
+/// What an observation holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ObsMode {
+    /// The state vector.
+    #[serde(rename = "state")]
+    State,
+    /// A top-down image.
+    #[serde(rename = "pixels")]
+    Pixels,
+    /// Both, as a dict.
+    #[serde(rename = "state+pixels")]
+    StatePixels,
+}
+
+impl ObsMode {
+    /// True when observations carry an image.
+    pub fn has_pixels(self) -> bool {
+        self != ObsMode::State
+    }
+}
+
+/// `[render]`: image sizes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderConfig {
+    /// Width of `render()` frames (px).
+    pub width: u32,
+    /// Height of `render()` frames (px).
+    pub height: u32,
+    /// Width of pixel observations (px).
+    pub pixel_width: u32,
+    /// Height of pixel observations (px).
+    pub pixel_height: u32,
+}
+
 /// `[task]`: episode and reward.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -193,6 +228,8 @@ pub struct TaskConfig {
     pub progress_weight: f64,
     /// Reward added on success.
     pub success_bonus: f64,
+    /// What an observation holds.
+    pub obs_mode: ObsMode,
 }
 
 /// The whole configuration.
@@ -213,6 +250,8 @@ pub struct Config {
     pub physics: PhysicsConfig,
     /// `[task]`
     pub task: TaskConfig,
+    /// `[render]`
+    pub render: RenderConfig,
 }
 
 impl Default for Config {
@@ -366,10 +405,26 @@ impl Config {
         let ph = &self.physics;
         let k = &self.task;
         let floats: [(&str, f64, Rule); 38] = [
-            ("robot.base_radius", self.robot.base_radius, Rule::NonNegative),
-            ("timing.velocity_scaling", t.velocity_scaling, Rule::Fraction),
-            ("timing.max_joint_velocity", t.max_joint_velocity, Rule::Positive),
-            ("timing.max_joint_acceleration", t.max_joint_acceleration, Rule::Positive),
+            (
+                "robot.base_radius",
+                self.robot.base_radius,
+                Rule::NonNegative,
+            ),
+            (
+                "timing.velocity_scaling",
+                t.velocity_scaling,
+                Rule::Fraction,
+            ),
+            (
+                "timing.max_joint_velocity",
+                t.max_joint_velocity,
+                Rule::Positive,
+            ),
+            (
+                "timing.max_joint_acceleration",
+                t.max_joint_acceleration,
+                Rule::Positive,
+            ),
             ("timing.cartesian_speed", t.cartesian_speed, Rule::Positive),
             ("timing.approach_height", t.approach_height, Rule::Positive),
             ("timing.grasp_height", t.grasp_height, Rule::Positive),
@@ -387,7 +442,11 @@ impl Config {
             ("scene.workspace_y[0]", s.workspace_y[0], Rule::Any),
             ("scene.workspace_y[1]", s.workspace_y[1], Rule::Any),
             ("scene.goal_radius", s.goal_radius, Rule::Positive),
-            ("scene.goal_min_separation", s.goal_min_separation, Rule::NonNegative),
+            (
+                "scene.goal_min_separation",
+                s.goal_min_separation,
+                Rule::NonNegative,
+            ),
             ("scene.table_x[0]", s.table_x[0], Rule::Any),
             ("scene.table_x[1]", s.table_x[1], Rule::Any),
             ("scene.table_y[0]", s.table_y[0], Rule::Any),
@@ -400,7 +459,11 @@ impl Config {
             ("physics.dt", ph.dt, Rule::Positive),
             ("physics.friction", ph.friction, Rule::NonNegative),
             ("physics.restitution", ph.restitution, Rule::Fraction0),
-            ("physics.table_friction", ph.table_friction, Rule::NonNegative),
+            (
+                "physics.table_friction",
+                ph.table_friction,
+                Rule::NonNegative,
+            ),
             ("physics.gravity", ph.gravity, Rule::NonNegative),
             ("physics.settle_speed", ph.settle_speed, Rule::Positive),
             ("physics.settle_time", ph.settle_time, Rule::NonNegative),
@@ -417,7 +480,11 @@ impl Config {
             Rule::NonNegative.check(key, value)?;
         }
         if p.clearance_scale < 1.0 {
-            return Err(out_of_range("push.clearance_scale", p.clearance_scale, ">= 1"));
+            return Err(out_of_range(
+                "push.clearance_scale",
+                p.clearance_scale,
+                ">= 1",
+            ));
         }
         if ph.dt > 0.1 {
             return Err(out_of_range("physics.dt", ph.dt, "<= 0.1 s"));
@@ -429,7 +496,11 @@ impl Config {
             ("scene.table_y", s.table_y),
         ] {
             if range[0] >= range[1] {
-                return Err(out_of_range(key, format!("{range:?}"), "[min, max] with min < max"));
+                return Err(out_of_range(
+                    key,
+                    format!("{range:?}"),
+                    "[min, max] with min < max",
+                ));
             }
         }
         let counts = [
@@ -437,7 +508,12 @@ impl Config {
             ("physics.solver_iterations", ph.solver_iterations, 1, 64),
             ("timing.sweep_samples", t.sweep_samples, 2, 1000),
             ("timing.approach_samples", t.approach_samples, 2, 1000),
-            ("pick.placement_attempts", self.pick.placement_attempts, 1, 100_000),
+            (
+                "pick.placement_attempts",
+                self.pick.placement_attempts,
+                1,
+                100_000,
+            ),
             ("task.max_steps", k.max_steps, 1, 1_000_000),
         ];
         for (key, value, lo, hi) in counts {
@@ -445,12 +521,26 @@ impl Config {
                 return Err(out_of_range(key, value, &format!("in [{lo}, {hi}]")));
             }
         }
+        let r = &self.render;
+        for (key, value) in [
+            ("render.width", r.width),
+            ("render.height", r.height),
+            ("render.pixel_width", r.pixel_width),
+            ("render.pixel_height", r.pixel_height),
+        ] {
+            if !(1..=4096).contains(&value) {
+                return Err(out_of_range(key, value, "in [1, 4096]"));
+            }
+        }
         let [lo, hi] = s.n_objects;
         if lo < 1 || lo > hi || hi > s.max_objects {
             return Err(out_of_range(
                 "scene.n_objects",
                 format!("{:?}", s.n_objects),
-                &format!("[min, max] with 1 <= min <= max <= scene.max_objects = {}", s.max_objects),
+                &format!(
+                    "[min, max] with 1 <= min <= max <= scene.max_objects = {}",
+                    s.max_objects
+                ),
             ));
         }
         Ok(())
@@ -517,7 +607,10 @@ mod tests {
     #[test]
     fn nan_is_named() {
         let err = Config::from_toml_str("[physics]\ndt = nan\n").unwrap_err();
-        assert!(matches!(err, ConfigError::NotFinite(ref k) if k == "physics.dt"), "{err}");
+        assert!(
+            matches!(err, ConfigError::NotFinite(ref k) if k == "physics.dt"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -538,8 +631,8 @@ mod tests {
         let c = Config::from_table(table).unwrap();
         assert_eq!(c.timing.velocity_scaling, 0.25);
         assert_eq!(c.scene.max_objects, 12);
-        let err = Config::qualify_overrides([("nope".to_string(), toml::Value::Integer(1))])
-            .unwrap_err();
+        let err =
+            Config::qualify_overrides([("nope".to_string(), toml::Value::Integer(1))]).unwrap_err();
         assert!(matches!(err, ConfigError::UnknownKey(ref k) if k == "nope"));
     }
 }

@@ -57,6 +57,10 @@ pub const DEACTIVATION_GAP: f64 = 0.035;
 /// rest, or as riding with the pusher when it is its speed difference to the pusher.
 pub const QUIET_SPEED: f64 = 2e-4;
 
+/// Distance (m) within which a disk counts as touching the pusher's face: above the
+/// contact penetration the solver leaves under load.
+const FACE_CONTACT: f64 = 1e-3;
+
 /// Displacement (m) past which an object counts as moved by a push.
 pub const MOVED_THRESHOLD: f64 = 1e-4;
 
@@ -129,6 +133,14 @@ pub struct PushSim {
     friction_torque: f32,
     settle_speed: f64,
     max_settle_steps: usize,
+    /// Bit `i` set while the pusher carries object `i` (out of the world).
+    carried: u64,
+    /// A carried object's centre relative to the pusher's.
+    offsets: Vec<[f64; 2]>,
+    /// The pusher's centre now, its direction and speed (0 once the sweep ends).
+    at: [f64; 2],
+    dir: [f64; 2],
+    speed: f64,
     jump: bool,
 }
 
@@ -144,13 +156,34 @@ impl PushSim {
         // Recycled contacts keep their points for up to 5 cm of relative motion: far too
         // stale for 3 cm disks rolling along each other.
         params.contact_recycling = false;
-        if let Ok(v) = std::env::var("STAB") { params.num_internal_stabilization_iterations = v.parse().unwrap(); }
-        if let Ok(v) = std::env::var("PGS") { params.num_internal_pgs_iterations = v.parse().unwrap(); }
-        if std::env::var("FRICBIAS").is_ok() { params.friction_in_bias_pass = true; }
-        if std::env::var("WSJ").is_ok() { params.warmstart_joints = true; }
-        if let Ok(v) = std::env::var("PRED") { params.normalized_prediction_distance = v.parse().unwrap(); }
-        if let Ok(v) = std::env::var("CHZ") { params.contact_softness.natural_frequency = v.parse().unwrap(); }
-        if let Ok(v) = std::env::var("CZETA") { params.contact_softness.damping_ratio = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("STAB") {
+            params.num_internal_stabilization_iterations = v.parse().unwrap();
+        }
+        if let Ok(v) = std::env::var("PGS") {
+            params.num_internal_pgs_iterations = v.parse().unwrap();
+        }
+        if std::env::var("FRICBIAS").is_ok() {
+            params.friction_in_bias_pass = true;
+        }
+        if std::env::var("WSJ").is_ok() {
+            params.warmstart_joints = true;
+        }
+        if std::env::var("NOCCD").is_ok() {
+            params.max_ccd_substeps = 0;
+        }
+        if let Ok(v) = std::env::var("RECYC") {
+            params.contact_recycling = true;
+            params.normalized_contact_recycle_distance = v.parse().unwrap();
+        }
+        if let Ok(v) = std::env::var("PRED") {
+            params.normalized_prediction_distance = v.parse().unwrap();
+        }
+        if let Ok(v) = std::env::var("CHZ") {
+            params.contact_softness.natural_frequency = v.parse().unwrap();
+        }
+        if let Ok(v) = std::env::var("CZETA") {
+            params.contact_softness.damping_ratio = v.parse().unwrap();
+        }
         let r = config.scene.object_radius;
         let m = config.scene.object_mass;
         let friction_force = ph.table_friction * m * ph.gravity;
@@ -171,6 +204,11 @@ impl PushSim {
             friction_torque: (SPIN_FRICTION_ARM * friction_force * r) as f32,
             settle_speed: ph.settle_speed,
             max_settle_steps: (ph.settle_time / ph.dt).ceil() as usize,
+            carried: 0,
+            offsets: Vec::new(),
+            at: [0.0; 2],
+            dir: [1.0, 0.0],
+            speed: 0.0,
             jump: std::env::var("NOJUMP").is_err(),
         };
         sim.reset();
@@ -228,12 +266,16 @@ impl PushSim {
         self.handles.resize(positions.len(), None);
         self.rest.clear();
         self.rest.extend_from_slice(positions);
+        self.carried = 0;
+        self.offsets.clear();
+        self.offsets.resize(positions.len(), [0.0; 2]);
+        self.at = plan.start;
+        self.dir = plan.dir;
+        self.speed = speed;
 
         let dt = self.world.integration_parameters.dt as f64;
         let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
         let pose_at = |s: f64| Pose::new(to_vec(plan.centre_at(s)), angle);
-        let push = self.push.clone();
-        let rect_at = |s: f64| PusherRect::new(plan.centre_at(s), plan.dir, &push);
         self.world.bodies[self.pusher].set_position(pose_at(0.0), true);
 
         let length = plan.length();
@@ -252,39 +294,38 @@ impl PushSim {
         while k < steps {
             k += 1;
             let s = (k as f64 * step_length).min(length);
-            self.advance(pose_at(s), rect_at(s), step_length, &mut outcome);
+            // Riders are carried, and the sweep jumps, only up to two steps before its end,
+            // where the riders let go of the pusher and must be simulated.
+            let shortcuts = self.jump && k + 2 < steps;
+            self.advance(
+                pose_at(s),
+                plan.centre_at(s),
+                step_length,
+                shortcuts,
+                &mut outcome,
+            );
             outcome.sweep_steps += 1;
-            // Jump whole steps, stopping two steps short of the end, where riders let go.
-            if !self.jump || k + 2 >= steps {
+            if !shortcuts {
                 continue;
             }
-            let Some(free) = self.free_travel(rect_at(s), speed) else {
+            let Some(free) = self.free_travel() else {
                 continue;
             };
             let jump = ((free / step_length).floor() as usize).min(steps - 2 - k);
-            if jump < 2 {
-                if std::env::var("DBG").is_ok() { eprintln!("Q free={free:.4}"); }
-                continue;
+            if jump >= 2 {
+                k += jump;
+                let s = k as f64 * step_length;
+                self.world.bodies[self.pusher].set_position(pose_at(s), true);
+                self.at = plan.centre_at(s);
+                outcome.skipped_steps += jump;
             }
-            let shift = jump as f64 * step_length;
-            let [dx, dy] = [(plan.dir[0] * shift) as f32, (plan.dir[1] * shift) as f32];
-            self.world.bodies[self.pusher].set_position(pose_at(s + shift), true);
-            for &i in &self.active {
-                let body = &mut self.world.bodies[self.handles[i].expect("in the world")];
-                if !is_at_rest(body, self.radius) {
-                    let t = body.translation();
-                    body.set_translation(Vector::new(t.x + dx, t.y + dy), true);
-                }
-            }
-            k += jump;
-            outcome.skipped_steps += jump;
         }
 
         let end_pose = pose_at(length);
-        let end = rect_at(length);
+        self.speed = 0.0;
         while outcome.settle_steps < self.max_settle_steps && self.max_speed() >= self.settle_speed
         {
-            self.advance(end_pose, end, 0.0, &mut outcome);
+            self.advance(end_pose, plan.end, 0.0, false, &mut outcome);
             outcome.settle_steps += 1;
         }
         outcome.settled = self.max_speed() < self.settle_speed;
@@ -294,7 +335,7 @@ impl PushSim {
             let q = self.centre(i);
             // An object that never moved keeps its exact f64 centre.
             let q = if to_vec(q) == to_vec(p) { p } else { q };
-            if (q[0] - p[0]).hypot(q[1] - p[1]) > MOVED_THRESHOLD {
+            if dist(q, p) > MOVED_THRESHOLD {
                 outcome.moved |= 1 << i;
             }
             out.push(q);
@@ -302,62 +343,120 @@ impl PushSim {
         outcome
     }
 
-    /// One physics step with the pusher moving to `pose` (`rect`), having travelled
-    /// `travel` since the last step: bodies enter the world, the world steps, the pusher's
-    /// overlap is recorded, bodies at rest leave the world.
-    fn advance(&mut self, pose: Pose, rect: PusherRect, travel: f64, outcome: &mut PushOutcome) {
-        self.activate_near(rect, travel);
+    /// One physics step with the pusher moving to `pose` (centre `next`), `travel` from
+    /// where it is: objects enter the world, the world steps, the pusher's overlap is
+    /// recorded, bodies at rest leave the world, and (with `shortcuts`) lone riders are
+    /// carried out of it.
+    fn advance(
+        &mut self,
+        pose: Pose,
+        next: [f64; 2],
+        travel: f64,
+        shortcuts: bool,
+        outcome: &mut PushOutcome,
+    ) {
+        let rect = PusherRect::new(next, self.dir, &self.push);
+        self.activate_near(rect, travel, shortcuts);
         self.world.bodies[self.pusher].set_next_kinematic_position(pose);
         self.world.step();
+        self.at = next;
         outcome.body_steps += self.active.len();
-        for &i in &self.active {
-            let depth = rect.disk_penetration(self.centre(i), self.radius);
-            outcome.max_penetration = outcome.max_penetration.max(depth);
+        for i in 0..self.handles.len() {
+            if self.handles[i].is_some() || self.is_carried(i) {
+                let depth = rect.disk_penetration(self.centre(i), self.radius);
+                outcome.max_penetration = outcome.max_penetration.max(depth);
+            }
         }
         self.deactivate_resting(rect);
+        if shortcuts {
+            self.carry_riders(rect);
+        }
     }
 
-    /// Object `i`'s centre: its body's if it is in the world, else where it stands.
+    fn is_carried(&self, i: usize) -> bool {
+        self.carried >> i & 1 == 1
+    }
+
+    /// Object `i`'s centre: its body's if it is in the world, where the pusher carries it,
+    /// or where it stands.
     fn centre(&self, i: usize) -> [f64; 2] {
         match self.handles[i] {
             Some(h) => {
                 let t = self.world.bodies[h].translation();
                 [t.x as f64, t.y as f64]
             }
+            None if self.is_carried(i) => add(self.at, self.offsets[i]),
             None => self.rest[i],
         }
     }
 
-    /// Puts into the world every object the pusher (at its next pose `pusher`, having moved
-    /// `pusher_travel`) or a body already in the world could reach within the next step.
-    fn activate_near(&mut self, pusher: PusherRect, pusher_travel: f64) {
-        let dt = self.world.integration_parameters.dt as f64;
+    /// Whether object `m` moves (in the world and not at rest, or carried), and how far it
+    /// can get within a step (m).
+    fn reach_of(&self, m: usize, travel: f64) -> Option<f64> {
+        match self.handles[m] {
+            Some(h) => {
+                let body = &self.world.bodies[h];
+                let dt = self.world.integration_parameters.dt as f64;
+                (!is_at_rest(body, self.radius)).then(|| 2.0 * body.linvel().length() as f64 * dt)
+            }
+            None => self.is_carried(m).then_some(2.0 * travel),
+        }
+    }
+
+    /// Puts into the world every object the pusher (at its next pose `pusher`, `travel`
+    /// ahead) or a moving object could reach within the next step, and every carried rider
+    /// anything not carried comes near (all of them without `carrying`).
+    fn activate_near(&mut self, pusher: PusherRect, travel: f64, carrying: bool) {
         let r = self.radius;
-        for j in 0..self.handles.len() {
-            if self.handles[j].is_some() {
-                continue;
-            }
-            let p = self.rest[j];
-            let mut near = pusher.signed_distance(p) - r < ACTIVATION_GAP + pusher_travel;
-            for &m in &self.active {
-                if near {
-                    break;
+        let reach = 2.0 * r + ACTIVATION_GAP;
+        let n = self.handles.len();
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for j in 0..n {
+                if self.handles[j].is_some() {
+                    continue;
                 }
-                let body = &self.world.bodies[self.handles[m].expect("in the world")];
-                let reach = 2.0 * r + ACTIVATION_GAP + 2.0 * body.linvel().length() as f64 * dt;
-                near = dist(self.centre(m), p) < reach;
-            }
-            if near {
-                self.insert(j);
+                let p = self.centre(j);
+                let enter = if self.is_carried(j) {
+                    !carrying
+                        || (0..n).any(|m| {
+                            m != j
+                                && !self.is_carried(m)
+                                && dist(self.centre(m), p) < reach + 2.0 * travel
+                        })
+                } else {
+                    pusher.signed_distance(p) - r < ACTIVATION_GAP + travel
+                        || (0..n).any(|m| {
+                            self.reach_of(m, travel)
+                                .is_some_and(|extra| dist(self.centre(m), p) < reach + extra)
+                        })
+                };
+                if enter {
+                    self.insert(j);
+                    changed = true;
+                }
             }
         }
     }
 
-    /// Adds object `j`, at rest where it stands, with its table-friction joint.
+    /// Adds object `j` where it stands (or, carried, where the pusher carries it, moving
+    /// with it), with its table-friction joint.
     fn insert(&mut self, j: usize) {
+        let p = self.centre(j);
+        let v = if self.is_carried(j) {
+            Vector::new(
+                (self.speed * self.dir[0]) as f32,
+                (self.speed * self.dir[1]) as f32,
+            )
+        } else {
+            Vector::ZERO
+        };
+        self.carried &= !(1 << j);
         let (handle, _) = self.world.insert(
             RigidBodyBuilder::dynamic()
-                .translation(to_vec(self.rest[j]))
+                .translation(to_vec(p))
+                .linvel(v)
                 .can_sleep(false),
             ColliderBuilder::ball(self.radius as f32)
                 .mass(self.mass as f32)
@@ -365,15 +464,11 @@ impl PushSim {
                 .restitution(self.restitution),
         );
         let mut joint = GenericJointBuilder::new(JointAxesMask::empty());
-        let axes: &[(JointAxis, f32)] = if std::env::var("NOANG").is_ok() { &[
-            (JointAxis::LinX, self.friction_force),
-            (JointAxis::LinY, self.friction_force),
-        ] } else { &[
+        for (axis, cap) in [
             (JointAxis::LinX, self.friction_force),
             (JointAxis::LinY, self.friction_force),
             (JointAxis::AngX, self.friction_torque),
-        ] };
-        for &(axis, cap) in axes {
+        ] {
             joint = joint
                 .motor_model(axis, MotorModel::ForceBased)
                 .motor_velocity(axis, 0.0, MOTOR_DAMPING)
@@ -386,68 +481,133 @@ impl PushSim {
         self.active.push(j);
     }
 
+    /// Takes object `i` out of the world (its centre stays `centre(i)`).
+    fn remove(&mut self, k: usize) {
+        let i = self.active.remove(k);
+        let handle = self.handles[i].take().expect("in the world");
+        self.world.remove_body(handle);
+    }
+
     /// Takes out of the world every body at rest that nothing moving (the pusher at `pusher`,
-    /// or a body not at rest) is within [`DEACTIVATION_GAP`] of.
+    /// or a moving object) is within [`DEACTIVATION_GAP`] of.
     fn deactivate_resting(&mut self, pusher: PusherRect) {
         let r = self.radius;
         let mut k = 0;
         while k < self.active.len() {
             let i = self.active[k];
-            let handle = self.handles[i].expect("in the world");
             let p = self.centre(i);
-            let resting = is_at_rest(&self.world.bodies[handle], r)
-                && pusher.signed_distance(p) - r > DEACTIVATION_GAP
-                && self.active.iter().all(|&m| {
+            let resting = is_at_rest(
+                &self.world.bodies[self.handles[i].expect("in the world")],
+                r,
+            ) && pusher.signed_distance(p) - r > DEACTIVATION_GAP
+                && (0..self.handles.len()).all(|m| {
                     m == i
-                        || is_at_rest(&self.world.bodies[self.handles[m].expect("in the world")], r)
+                        || self.reach_of(m, 0.0).is_none()
                         || dist(self.centre(m), p) > 2.0 * r + DEACTIVATION_GAP
                 });
             if resting {
                 self.rest[i] = p;
-                self.world.remove_body(handle);
-                self.handles[i] = None;
-                self.active.remove(k);
+                self.remove(k);
             } else {
                 k += 1;
             }
         }
     }
 
-    /// If the world is quiet — every body in it at rest or riding rigidly with the pusher
-    /// (its velocity the pusher's, `speed` along the push, no spin) — how far the pusher
-    /// and its riders can move before one of them comes within [`ACTIVATION_GAP`] of
-    /// something standing still, or a rider of the robot base.
-    fn free_travel(&self, pusher: PusherRect, speed: f64) -> Option<f64> {
-        let d = pusher.dir;
+    /// Carries out of the world every rider — a disk on the pusher's face moving rigidly
+    /// with it, which is then in neutral equilibrium — that nothing but other riders is
+    /// within [`DEACTIVATION_GAP`] of: it moves with the pusher until something comes near.
+    fn carry_riders(&mut self, pusher: PusherRect) {
         let r = self.radius;
         let mut riders = 0u64;
         for &i in &self.active {
             let body = &self.world.bodies[self.handles[i].expect("in the world")];
-            if is_at_rest(body, r) {
+            let v = body.linvel();
+            let slip = (v.x as f64 - self.speed * self.dir[0])
+                .hypot(v.y as f64 - self.speed * self.dir[1]);
+            if slip > QUIET_SPEED || body.angvel().abs() as f64 * r > QUIET_SPEED {
                 continue;
             }
-            let v = body.linvel();
-            let slip = (v.x as f64 - speed * d[0]).hypot(v.y as f64 - speed * d[1]);
-            if slip > QUIET_SPEED || body.angvel().abs() as f64 * r > QUIET_SPEED {
-                if std::env::var("DBG").is_ok() { eprintln!("R slip={:.1e} rim={:.1e}", slip, body.angvel().abs() as f64 * r); }
-                return None;
+            // Only a disk on the pushing face is in neutral equilibrium there: one pushed
+            // through another, or by a corner, can slip off at any time.
+            let [u, v] = pusher.to_local(self.centre(i));
+            let touch = pusher.half_width + r;
+            if (u - touch).abs() <= FACE_CONTACT && v.abs() <= pusher.half_length {
+                riders |= 1 << i;
             }
-            riders |= 1 << i;
         }
+        let alone = |i: usize| {
+            let p = self.centre(i);
+            dist(p, [0.0, 0.0]) > r + self.base_radius + DEACTIVATION_GAP
+                && (0..self.handles.len()).all(|m| {
+                    m == i
+                        || riders >> m & 1 == 1
+                        || self.is_carried(m)
+                        || dist(self.centre(m), p) > 2.0 * r + DEACTIVATION_GAP
+                })
+        };
+        let carry = (0..self.handles.len())
+            .filter(|&i| riders >> i & 1 == 1 && alone(i))
+            .fold(0u64, |mask, i| mask | 1 << i);
+        if std::env::var("DBGC").is_ok() {
+            for &i in &self.active {
+                let body = &self.world.bodies[self.handles[i].unwrap()];
+                let v = body.linvel();
+                let slip = (v.x as f64 - self.speed * self.dir[0])
+                    .hypot(v.y as f64 - self.speed * self.dir[1]);
+                let [u, vv] = pusher.to_local(self.centre(i));
+                let why = if is_at_rest(body, r) {
+                    "rest".to_string()
+                } else if riders >> i & 1 == 0 {
+                    format!(
+                        "slip={slip:.1e} w={:.1e} u-touch={:.1e} v={vv:.3}",
+                        body.angvel(),
+                        u - pusher.half_width - r
+                    )
+                } else if carry >> i & 1 == 0 {
+                    "notalone".to_string()
+                } else {
+                    "carry".to_string()
+                };
+                eprintln!("C {i} {why}");
+            }
+        }
+        let mut k = 0;
+        while k < self.active.len() {
+            let i = self.active[k];
+            if carry >> i & 1 == 1 {
+                self.offsets[i] = sub(self.centre(i), self.at);
+                self.remove(k);
+                self.carried |= 1 << i;
+            } else {
+                k += 1;
+            }
+        }
+    }
+
+    /// If nothing in the world moves but the pusher, how far the pusher and its carried
+    /// riders can go before one of them comes within [`ACTIVATION_GAP`] of something
+    /// standing still (a rider also of the robot base).
+    fn free_travel(&self) -> Option<f64> {
+        if self.active.iter().any(|&i| self.reach_of(i, 0.0).is_some()) {
+            return None;
+        }
+        let r = self.radius;
+        let d = self.dir;
         let n = self.handles.len();
-        let is_rider = |i: usize| riders >> i & 1 == 1;
+        let pusher = PusherRect::new(self.at, d, &self.push);
         let gap = 2.0 * r + ACTIVATION_GAP;
         let mut free = f64::INFINITY;
-        for j in (0..n).filter(|&j| !is_rider(j)) {
+        for j in (0..n).filter(|&j| !self.is_carried(j)) {
             let q = self.centre(j);
             if let Some(s) = pusher.travel_until_within(q, r + ACTIVATION_GAP) {
                 free = free.min(s);
             }
-            for i in (0..n).filter(|&i| is_rider(i)) {
+            for i in (0..n).filter(|&i| self.is_carried(i)) {
                 free = free.min(ray_travel(self.centre(i), q, d, gap));
             }
         }
-        for i in (0..n).filter(|&i| is_rider(i)) {
+        for i in (0..n).filter(|&i| self.is_carried(i)) {
             let reach = r + self.base_radius + ACTIVATION_GAP;
             free = free.min(ray_travel(self.centre(i), [0.0, 0.0], d, reach));
         }
@@ -458,7 +618,12 @@ impl PushSim {
     fn max_speed(&self) -> f64 {
         self.active
             .iter()
-            .map(|&i| speed_of(&self.world.bodies[self.handles[i].expect("in the world")], self.radius))
+            .map(|&i| {
+                speed_of(
+                    &self.world.bodies[self.handles[i].expect("in the world")],
+                    self.radius,
+                )
+            })
             .fold(0.0, f64::max)
     }
 }
@@ -486,6 +651,14 @@ fn ray_travel(p: [f64; 2], q: [f64; 2], d: [f64; 2], reach: f64) -> f64 {
         return f64::INFINITY;
     }
     along - (reach * reach - across2).sqrt()
+}
+
+fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {

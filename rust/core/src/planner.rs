@@ -130,14 +130,18 @@ impl Planner {
         self.task.load_observation(obs, seed);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         Ok(match self.kind {
-            PlannerKind::Greedy => self.best(&[ActionKind::Pick, ActionKind::Push], |t, o| -score(t, o)),
+            PlannerKind::Greedy => {
+                self.best(&[ActionKind::Pick, ActionKind::Push], |t, o| -score(t, o))
+            }
             PlannerKind::TimeAwareGreedy => {
                 let h0 = self.task.heuristic();
                 self.best(&[ActionKind::Pick, ActionKind::Push], |t, o| {
                     (h0 - score(t, o)) / o.duration.max(1e-9)
                 })
             }
-            PlannerKind::PickPlace(PickOrder::Greedy) => self.best(&[ActionKind::Pick], |t, o| -score(t, o)),
+            PlannerKind::PickPlace(PickOrder::Greedy) => {
+                self.best(&[ActionKind::Pick], |t, o| -score(t, o))
+            }
             PlannerKind::PickPlace(PickOrder::Random) => self.random_valid(&mut rng, true),
             PlannerKind::Random => self.random_valid(&mut rng, false),
             PlannerKind::Lookahead { depth, beam } => self.lookahead(depth, beam),
@@ -159,11 +163,20 @@ impl Planner {
     }
 
     fn index(&self, a: Action) -> usize {
-        a.object + if a.kind == ActionKind::Push { self.task.slots() } else { 0 }
+        a.object
+            + if a.kind == ActionKind::Push {
+                self.task.slots()
+            } else {
+                0
+            }
     }
 
     /// The valid action of highest `value`; ties go to the lowest action index.
-    fn best(&mut self, kinds: &[ActionKind], value: impl Fn(&Task, &Outcome) -> f64) -> Option<usize> {
+    fn best(
+        &mut self,
+        kinds: &[ActionKind],
+        value: impl Fn(&Task, &Outcome) -> f64,
+    ) -> Option<usize> {
         let mut best: Option<(usize, f64)> = None;
         for a in self.valid_actions(kinds) {
             let outcome = self.task.predict(a);
@@ -207,7 +220,12 @@ impl Planner {
         let mut pick_time = f64::INFINITY;
         for &a in &root_actions {
             if a.kind == ActionKind::Pick {
-                pick_time = pick_time.min(self.task.plan(a).map(|p| p.duration()).unwrap_or(f64::INFINITY));
+                pick_time = pick_time.min(
+                    self.task
+                        .plan(a)
+                        .map(|p| p.duration())
+                        .unwrap_or(f64::INFINITY),
+                );
             }
         }
         if !pick_time.is_finite() {

@@ -224,7 +224,9 @@ pub fn plan_push(
         .find(|&c| {
             let copy = PusherRect::new(c, dir, push).scaled(push.clearance_scale);
             !copy.overlaps_disk([0.0, 0.0], base_radius)
-                && positions.iter().all(|&q| !copy.overlaps_disk(q, object_radius))
+                && positions
+                    .iter()
+                    .all(|&q| !copy.overlaps_disk(q, object_radius))
         })
         .ok_or(PushInfeasible::NoFreeStart { index })?;
 

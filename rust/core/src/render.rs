@@ -228,24 +228,45 @@ impl Renderer {
                 self.stroke(&path, edge, self.line(GOAL_EDGE_M), false);
             }
         }
-        if let Some(path) = self.circles(std::iter::once([0.0, 0.0]), self.base_radius) {
-            self.fill(&path, BASE);
-            self.stroke(&path, BASE_EDGE, self.line(OBJECT_EDGE_M), false);
-        }
+        self.outlined_disks(
+            std::iter::once([0.0, 0.0]),
+            self.base_radius,
+            BASE,
+            BASE_EDGE,
+        );
         self.draw_arm(arm);
         self.draw_overlay(overlay);
         for (colour, fill) in [(Color::Red, RED), (Color::Blue, BLUE)] {
-            // One path per colour: two fills and two strokes for the whole table.
             let centres = scene
                 .positions
                 .iter()
                 .zip(&scene.colors)
                 .filter(|&(_, &c)| c == colour)
                 .map(|(&p, _)| p);
-            if let Some(path) = self.circles(centres, self.object_radius) {
-                self.fill(&path, fill);
-                self.stroke(&path, OBJECT_EDGE, self.line(OBJECT_EDGE_M), false);
-            }
+            self.outlined_disks(centres, self.object_radius, fill, OBJECT_EDGE);
+        }
+    }
+
+    /// Opaque disks of `radius` (m) with a thin outline, as a dark disk under a smaller
+    /// coloured one: two fills cost less than a fill and a stroke, and batching all the
+    /// disks into one path per layer saves per-call overhead. A radius of zero draws
+    /// nothing (a base of radius 0 is no base).
+    fn outlined_disks(
+        &mut self,
+        centres: impl Iterator<Item = [f64; 2]> + Clone,
+        radius: f64,
+        fill: Rgba,
+        edge: Rgba,
+    ) {
+        if radius <= 0.0 {
+            return;
+        }
+        let half_edge = f64::from(self.line(OBJECT_EDGE_M)) / self.scale / 2.0;
+        if let Some(path) = self.circles(centres.clone(), radius + half_edge) {
+            self.fill(&path, edge);
+        }
+        if let Some(path) = self.circles(centres, radius - half_edge) {
+            self.fill(&path, fill);
         }
     }
 
@@ -334,11 +355,8 @@ impl Renderer {
     }
 
     /// Circles of one radius (m) around the finite ones of `centres`, as one path; `None`
-    /// for a radius of zero (a base of radius 0 is no base).
+    /// when there are none or the radius is not positive.
     fn circles(&self, centres: impl Iterator<Item = [f64; 2]>, radius: f64) -> Option<Path> {
-        if radius <= 0.0 {
-            return None;
-        }
         let r = (radius * self.scale) as f32;
         let mut pb = PathBuilder::new();
         for p in centres {
@@ -510,6 +528,17 @@ mod tests {
         assert!((100..200).contains(&red));
         assert_ne!([red, green, blue], pixel(&r, &frame, [-0.8, -0.5]));
         assert_ne!([red, green, blue], pixel(&r, &frame, [0.15, 0.3]));
+    }
+
+    #[test]
+    fn a_base_of_radius_zero_is_not_drawn() {
+        let config = Config::from_toml_str("[robot]\nbase_radius = 0.0").unwrap();
+        let mut r = Renderer::new(W, H, &config).unwrap();
+        let frame = render(&mut r, &scene(), &[], &Overlay::None);
+        // Pixels at and near the origin look like those in the same rows away from it.
+        for x in [0.0, -0.01, 0.01] {
+            assert_eq!(pixel(&r, &frame, [x, 0.0]), pixel(&r, &frame, [x, 0.2]));
+        }
     }
 
     #[test]

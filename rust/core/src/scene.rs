@@ -139,7 +139,9 @@ impl Scene {
             for &color in &colors {
                 let found = (0..SAMPLE_ATTEMPTS).map(|_| point(rng)).find(|&p| {
                     dist(p, goals[color.index()]) > cfg.goal_radius
-                        && positions.iter().all(|&q| dist(p, q) >= 2.0 * cfg.object_radius)
+                        && positions
+                            .iter()
+                            .all(|&q| dist(p, q) >= 2.0 * cfg.object_radius)
                 });
                 match found {
                     Some(p) => positions.push(p),
@@ -219,7 +221,8 @@ impl Scene {
 
 /// True when `p` is on the table rectangle.
 pub fn on_table(cfg: &SceneConfig, p: [f64; 2]) -> bool {
-    (cfg.table_x[0]..=cfg.table_x[1]).contains(&p[0]) && (cfg.table_y[0]..=cfg.table_y[1]).contains(&p[1])
+    (cfg.table_x[0]..=cfg.table_x[1]).contains(&p[0])
+        && (cfg.table_y[0]..=cfg.table_y[1]).contains(&p[1])
 }
 
 #[cfg(test)]
@@ -278,7 +281,9 @@ mod tests {
         nan.goals[1][0] = f64::NAN;
         assert_eq!(
             nan.validate(&cfg, 0.05),
-            Err(SceneError::NotFinite { what: "goals[1]".into() })
+            Err(SceneError::NotFinite {
+                what: "goals[1]".into()
+            })
         );
         let mut off = ok.clone();
         off.positions[0] = [-3.0, 0.0];

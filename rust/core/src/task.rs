@@ -8,6 +8,7 @@
 use crate::config::{Config, InvalidAction};
 use crate::physics::PushSim;
 use crate::push::{self, PushPlan};
+use crate::render::{Overlay, Renderer};
 use crate::robot::timing::{ActionTiming, Infeasible, Timing};
 use crate::scene::{dist, on_table, Color, Scene, SceneError};
 use rand::{RngExt, SeedableRng};
@@ -177,6 +178,8 @@ pub struct TaskState {
     stream: ChaCha8Rng,
     /// Seeds this episode's place points.
     episode_seed: u64,
+    /// The last valid action, drawn by [`Task::draw`].
+    last: Overlay,
     steps: usize,
     elapsed: f64,
     status: Status,
@@ -243,6 +246,7 @@ impl Task {
             },
             stream: ChaCha8Rng::seed_from_u64(0),
             episode_seed: 0,
+            last: Overlay::None,
             steps: 0,
             elapsed: 0.0,
             status: Status::Running,
@@ -372,6 +376,7 @@ impl Task {
             scene,
             stream: self.state.stream.clone(),
             episode_seed,
+            last: Overlay::None,
             steps: 0,
             elapsed: 0.0,
             status: Status::Running,
@@ -388,7 +393,9 @@ impl Task {
 
     /// Number of sorted objects.
     pub fn sorted_count(&self) -> usize {
-        (0..self.state.scene.len()).filter(|&i| self.is_sorted(i)).count()
+        (0..self.state.scene.len())
+            .filter(|&i| self.is_sorted(i))
+            .count()
     }
 
     /// Decodes an action index.
@@ -422,7 +429,11 @@ impl Task {
         if self.is_sorted(i) {
             return Err(Invalid::Sorted(i));
         }
-        let slot = i + if action.kind == ActionKind::Push { n } else { 0 };
+        let slot = i + if action.kind == ActionKind::Push {
+            n
+        } else {
+            0
+        };
         if let Some(plan) = &self.state.plans[slot] {
             return plan.clone();
         }
@@ -597,7 +608,11 @@ impl Task {
             if let Err(reason) = self.plan(decoded) {
                 return Err(TaskError::InvalidAction {
                     action: decoded.object
-                        + if decoded.kind == ActionKind::Push { self.slots() } else { 0 },
+                        + if decoded.kind == ActionKind::Push {
+                            self.slots()
+                        } else {
+                            0
+                        },
                     reason,
                 });
             }
@@ -615,6 +630,23 @@ impl Task {
         let h_after = heuristic(&self.state.scene, &outcome.positions);
         let mut reward = -outcome.duration + task.progress_weight * (h_before - h_after);
         let changed = outcome.valid();
+        match &outcome.plan {
+            Ok(Plan::Pick { place, .. }) => {
+                self.state.last = Overlay::Pick {
+                    from: self.state.scene.positions[decoded.object],
+                    to: *place,
+                }
+            }
+            Ok(Plan::Push { sweep, .. }) => {
+                self.state.last = Overlay::Push {
+                    start: sweep.start,
+                    end: sweep.end,
+                    dir: sweep.dir,
+                    pusher: None,
+                }
+            }
+            Err(_) => {}
+        }
         self.state.scene.positions.clone_from(&outcome.positions);
         self.state.steps += 1;
         self.state.elapsed += outcome.duration;
@@ -660,7 +692,12 @@ impl Task {
     /// origin (empty slots are zeros).
     fn coordinate_bounds(&self) -> [[f32; 2]; 2] {
         let s = &self.config().scene;
-        let b = |r: [f64; 2]| [(r[0] - OBS_MARGIN).min(0.0) as f32, (r[1] + OBS_MARGIN).max(0.0) as f32];
+        let b = |r: [f64; 2]| {
+            [
+                (r[0] - OBS_MARGIN).min(0.0) as f32,
+                (r[1] + OBS_MARGIN).max(0.0) as f32,
+            ]
+        };
         [b(s.table_x), b(s.table_y)]
     }
 
@@ -679,6 +716,16 @@ impl Task {
             high.extend([bx[1], by[1], radius]);
         }
         (low, high)
+    }
+
+    /// Draws the table, the arm at home and the last action into `out` (RGB bytes).
+    pub fn draw(&self, renderer: &mut Renderer, out: &mut Vec<u8>) {
+        let arm = self
+            .model
+            .timing
+            .robot()
+            .link_poses(&self.model.timing.home());
+        renderer.render_rgb(&self.state.scene, &arm, &self.state.last, out);
     }
 
     /// Writes the state observation into `out` (length [`Task::obs_len`]): per slot

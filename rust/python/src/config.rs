@@ -39,6 +39,13 @@ impl PyConfig {
     }
 
     fn __repr__(&self) -> String {
-        format!("Config(<{} keys>)", self.inner.to_toml_string().lines().filter(|l| l.contains('=')).count())
+        format!(
+            "Config(<{} keys>)",
+            self.inner
+                .to_toml_string()
+                .lines()
+                .filter(|l| l.contains('='))
+                .count()
+        )
     }
 }

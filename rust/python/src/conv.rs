@@ -100,7 +100,9 @@ pub fn pose(name: &str, m: PyReadonlyArray2<'_, f64>) -> PyResult<Isometry3<f64>
         )));
     }
     if !m.iter().all(|v| v.is_finite()) {
-        return Err(PyValueError::new_err(format!("{name} has a non-finite entry")));
+        return Err(PyValueError::new_err(format!(
+            "{name} has a non-finite entry"
+        )));
     }
     let r = Matrix3::from_fn(|i, j| m[[i, j]]);
     let orthonormal = (r.transpose() * r - Matrix3::identity()).abs().max() < 1e-6;
@@ -118,7 +120,9 @@ pub fn pose(name: &str, m: PyReadonlyArray2<'_, f64>) -> PyResult<Isometry3<f64>
 /// A transform as a (4, 4) float64 array.
 pub fn pose_array<'py>(py: Python<'py>, iso: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
     let h = iso.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4).map(|i| (0..4).map(|j| h[(i, j)]).collect()).collect();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|i| (0..4).map(|j| h[(i, j)]).collect())
+        .collect();
     PyArray2::from_vec2(py, &rows).expect("4 rows of 4")
 }
 

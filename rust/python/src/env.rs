@@ -3,11 +3,14 @@
 use crate::config::PyConfig;
 use crate::conv;
 use crate::errors::{SceneError, ToPyErr};
+use forearm_push_core::config::Config;
+use forearm_push_core::render::Renderer;
 use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::Ur5;
 use forearm_push_core::scene::{Color, Scene};
 use forearm_push_core::task::{ActionKind, Model, Outcome, Plan, Status, Task, TaskState};
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -23,6 +26,22 @@ pub struct PyTaskState {
 #[pyclass(name = "SortCore", module = "forearm_push._core")]
 pub struct PySortCore {
     task: Task,
+    /// `render()` frames, at `[render] width x height`.
+    frames: Renderer,
+    /// Pixel observations, at `[render] pixel_width x pixel_height`.
+    pixels: Renderer,
+}
+
+/// A renderer of `width` x `height` for `config`.
+pub fn renderer(width: u32, height: u32, config: &Config) -> PyResult<Renderer> {
+    Renderer::new(width, height, config).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// An RGB image as a (height, width, 3) uint8 array.
+pub fn image<'py>(py: Python<'py>, rgb: Vec<u8>, r: &Renderer) -> Bound<'py, PyArray3<u8>> {
+    PyArray1::from_vec(py, rgb)
+        .reshape([r.height() as usize, r.width() as usize, 3])
+        .expect("height x width x 3 bytes")
 }
 
 /// The shared model (robot, timing) of a config.
@@ -34,7 +53,10 @@ pub fn model(config: &PyConfig) -> PyResult<Arc<Model>> {
         Ur5::from_urdf_file(&PathBuf::from(&cfg.robot.urdf)).map_err(ToPyErr::to_py)?
     };
     let timing = Timing::new(robot, cfg.timing.clone()).map_err(ToPyErr::to_py)?;
-    Ok(Arc::new(Model { config: cfg, timing }))
+    Ok(Arc::new(Model {
+        config: cfg,
+        timing,
+    }))
 }
 
 fn kind_name(kind: ActionKind) -> &'static str {
@@ -84,9 +106,35 @@ impl PySortCore {
 impl PySortCore {
     #[new]
     fn new(config: PyRef<'_, PyConfig>) -> PyResult<PySortCore> {
+        let r = &config.inner.render;
         Ok(PySortCore {
             task: Task::new(model(&config)?),
+            frames: renderer(r.width, r.height, &config.inner)?,
+            pixels: renderer(r.pixel_width, r.pixel_height, &config.inner)?,
         })
+    }
+
+    /// A top-down frame (render.height, render.width, 3) uint8: table, goals, objects, the
+    /// arm at home and the last action.
+    fn render<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray3<u8>> {
+        let mut rgb = Vec::new();
+        self.task.draw(&mut self.frames, &mut rgb);
+        image(py, rgb, &self.frames)
+    }
+
+    /// The pixel observation (render.pixel_height, render.pixel_width, 3) uint8.
+    fn pixels<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray3<u8>> {
+        let mut rgb = Vec::new();
+        self.task.draw(&mut self.pixels, &mut rgb);
+        image(py, rgb, &self.pixels)
+    }
+
+    /// Pixel (column, row) of the world point (x, y) in `render()` frames, or in pixel
+    /// observations when `pixels` is true.
+    #[pyo3(signature = (x, y, pixels=false))]
+    fn to_pixel(&self, x: f64, y: f64, pixels: bool) -> (f64, f64) {
+        let r = if pixels { &self.pixels } else { &self.frames };
+        r.to_pixel([x, y])
     }
 
     /// Samples a new episode; a seed restarts the seed stream, None continues it.
@@ -108,7 +156,10 @@ impl PySortCore {
         let positions = conv::points("scene positions", &positions)?;
         let goal_rows = conv::points("scene goals", &goals)?;
         let goals: [[f64; 2]; 2] = goal_rows.try_into().map_err(|g: Vec<[f64; 2]>| {
-            SceneError::new_err(format!("scene goals must have shape (2, 2), got ({}, 2)", g.len()))
+            SceneError::new_err(format!(
+                "scene goals must have shape (2, 2), got ({}, 2)",
+                g.len()
+            ))
         })?;
         let colors = colors
             .as_array()
@@ -116,7 +167,9 @@ impl PySortCore {
             .enumerate()
             .map(|(i, &c)| {
                 Color::from_code(c).ok_or_else(|| {
-                    SceneError::new_err(format!("scene colors[{i}] = {c}: must be 0 (red) or 1 (blue)"))
+                    SceneError::new_err(format!(
+                        "scene colors[{i}] = {c}: must be 0 (red) or 1 (blue)"
+                    ))
                 })
             })
             .collect::<PyResult<Vec<_>>>()?;
@@ -129,7 +182,11 @@ impl PySortCore {
     }
 
     /// Executes an action: (reward, terminated, truncated, info).
-    fn step<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: i64,
+    ) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
         let task = &mut self.task;
         let r = py.detach(|| task.step(action)).map_err(ToPyErr::to_py)?;
         let info = outcome_dict(py, &r.outcome)?;
@@ -156,7 +213,10 @@ impl PySortCore {
     }
 
     /// Observation bounds (low, high) as float32 arrays.
-    fn obs_bounds<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+    fn obs_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
         let (low, high) = self.task.obs_bounds();
         (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
     }
@@ -188,7 +248,13 @@ impl PySortCore {
     /// Object colours, (n,): 0 red, 1 blue.
     #[getter]
     fn colors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        let c: Vec<i64> = self.task.scene().colors.iter().map(|c| c.index() as i64).collect();
+        let c: Vec<i64> = self
+            .task
+            .scene()
+            .colors
+            .iter()
+            .map(|c| c.index() as i64)
+            .collect();
         PyArray1::from_vec(py, c)
     }
 

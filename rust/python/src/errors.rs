@@ -2,17 +2,37 @@
 //! except a missing file, which is a `FileNotFoundError`.
 
 use forearm_push_core::config::ConfigError as CoreConfigError;
-use forearm_push_core::robot::RobotError;
 use forearm_push_core::robot::timing::TimingError;
+use forearm_push_core::robot::RobotError;
 use forearm_push_core::task::TaskError;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
 use pyo3::PyErr;
 
-create_exception!(_core, ConfigError, PyValueError, "A config key is unknown, NaN or out of range.");
-create_exception!(_core, UrdfError, PyValueError, "A URDF is malformed or breaks the UR5 model's assumptions.");
-create_exception!(_core, SceneError, PyValueError, "A given scene is invalid (overlap, NaN, shape, count).");
-create_exception!(_core, InvalidActionError, PyValueError, "An action is outside the space, or masked under invalid_action = \"raise\".");
+create_exception!(
+    _core,
+    ConfigError,
+    PyValueError,
+    "A config key is unknown, NaN or out of range."
+);
+create_exception!(
+    _core,
+    UrdfError,
+    PyValueError,
+    "A URDF is malformed or breaks the UR5 model's assumptions."
+);
+create_exception!(
+    _core,
+    SceneError,
+    PyValueError,
+    "A given scene is invalid (overlap, NaN, shape, count)."
+);
+create_exception!(
+    _core,
+    InvalidActionError,
+    PyValueError,
+    "An action is outside the space, or masked under invalid_action = \"raise\"."
+);
 
 /// Converts a core error into the matching Python exception.
 pub trait ToPyErr {

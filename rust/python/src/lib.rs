@@ -23,6 +23,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("UrdfError", py.get_type::<errors::UrdfError>())?;
     m.add("SceneError", py.get_type::<errors::SceneError>())?;
-    m.add("InvalidActionError", py.get_type::<errors::InvalidActionError>())?;
+    m.add(
+        "InvalidActionError",
+        py.get_type::<errors::InvalidActionError>(),
+    )?;
     Ok(())
 }

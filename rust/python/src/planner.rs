@@ -29,7 +29,13 @@ fn or_zero(a: Option<usize>) -> i64 {
 impl PyPlanner {
     #[new]
     #[pyo3(signature = (config, kind, seed=0, depth=2, beam=4))]
-    fn new(config: PyRef<'_, PyConfig>, kind: &str, seed: u64, depth: usize, beam: usize) -> PyResult<PyPlanner> {
+    fn new(
+        config: PyRef<'_, PyConfig>,
+        kind: &str,
+        seed: u64,
+        depth: usize,
+        beam: usize,
+    ) -> PyResult<PyPlanner> {
         let kind = match kind {
             "greedy" => PlannerKind::Greedy,
             "time_aware_greedy" => PlannerKind::TimeAwareGreedy,
@@ -56,11 +62,17 @@ impl PyPlanner {
     fn decide(&mut self, py: Python<'_>, obs: PyReadonlyArray1<'_, f32>) -> PyResult<i64> {
         let obs = obs.as_slice()?.to_vec();
         let planner = &mut self.workers[0];
-        py.detach(|| planner.decide(&obs)).map(or_zero).map_err(to_py)
+        py.detach(|| planner.decide(&obs))
+            .map(or_zero)
+            .map_err(to_py)
     }
 
     /// The actions for a batch of observations (B, obs_len), decided in parallel.
-    fn decide_batch<'py>(&mut self, py: Python<'py>, obs: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    fn decide_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let arr = obs.as_array();
         let rows: Vec<Vec<f32>> = arr.rows().into_iter().map(|r| r.to_vec()).collect();
         let workers = &mut self.workers;
@@ -69,7 +81,11 @@ impl PyPlanner {
             workers
                 .par_iter_mut()
                 .zip(rows.par_chunks(chunk))
-                .map(|(planner, rows)| rows.iter().map(|o| planner.decide(o).map(or_zero)).collect())
+                .map(|(planner, rows)| {
+                    rows.iter()
+                        .map(|o| planner.decide(o).map(or_zero))
+                        .collect()
+                })
                 .collect()
         });
         let flat: Vec<i64> = out.map_err(to_py)?.into_iter().flatten().collect();

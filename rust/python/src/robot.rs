@@ -70,13 +70,21 @@ impl PyUr5 {
     }
 
     /// Pose of `tool0` in `base_link` at joint angles `q`, as a (4, 4) array.
-    fn fk<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = conv::joints("q", q)?;
         Ok(conv::pose_array(py, &self.timing.robot().fk(&q)))
     }
 
     /// Pose of every link of the chain, by name.
-    fn link_poses<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+    fn link_poses<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let q = conv::joints("q", q)?;
         let d = PyDict::new(py);
         for (name, pose) in self.timing.robot().link_poses(&q) {
@@ -87,11 +95,15 @@ impl PyUr5 {
 
     /// Every IK solution within joint limits for the (4, 4) pose `T`, as a (k, 6) array.
     #[allow(non_snake_case)]
-    fn ik<'py>(&self, py: Python<'py>, T: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn ik<'py>(
+        &self,
+        py: Python<'py>,
+        T: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let target = conv::pose("T", T)?;
         let sols = self.timing.robot().ik(&target);
         let flat: Vec<f64> = sols.iter().flatten().copied().collect();
-        Ok(PyArray1::from_vec(py, flat).reshape([sols.len(), 6])?)
+        PyArray1::from_vec(py, flat).reshape([sols.len(), 6])
     }
 
     /// The IK solution nearest `q_ref`, or None when `T` is unreachable.
@@ -112,8 +124,14 @@ impl PyUr5 {
     }
 
     /// Duration of a synchronised joint move from `q_a` to `q_b` (s).
-    fn move_time(&self, q_a: PyReadonlyArray1<'_, f64>, q_b: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
-        Ok(self.timing.move_time(&conv::joints("q_a", q_a)?, &conv::joints("q_b", q_b)?))
+    fn move_time(
+        &self,
+        q_a: PyReadonlyArray1<'_, f64>,
+        q_b: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<f64> {
+        Ok(self
+            .timing
+            .move_time(&conv::joints("q_a", q_a)?, &conv::joints("q_b", q_b)?))
     }
 
     /// The home configuration (tool above the home point, pointing down, elbow up).
@@ -138,7 +156,10 @@ impl PyUr5 {
         p: PyReadonlyArray1<'py, f64>,
         q: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        timing_dict(py, self.timing.pick(conv::point("p", p)?, conv::point("q", q)?))
+        timing_dict(
+            py,
+            self.timing.pick(conv::point("p", p)?, conv::point("q", q)?),
+        )
     }
 
     /// Timing of a forearm sweep of the tool from `s` to `e`, as [`PyUr5::pick_time`].
@@ -148,6 +169,9 @@ impl PyUr5 {
         s: PyReadonlyArray1<'py, f64>,
         e: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        timing_dict(py, self.timing.push(conv::point("s", s)?, conv::point("e", e)?))
+        timing_dict(
+            py,
+            self.timing.push(conv::point("s", s)?, conv::point("e", e)?),
+        )
     }
 }

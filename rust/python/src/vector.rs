@@ -16,6 +16,13 @@ pub struct PyBatch {
     batch: Batch,
 }
 
+/// Rewards, terminated and truncated, one entry per env.
+type Results<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
 fn to_py(e: BatchError) -> PyErr {
     match &e {
         BatchError::Env {
@@ -27,7 +34,11 @@ fn to_py(e: BatchError) -> PyErr {
     }
 }
 
-fn rows<'py, T: numpy::Element + Copy>(py: Python<'py>, flat: &[T], n: usize) -> Bound<'py, PyArray2<T>> {
+fn rows<'py, T: numpy::Element + Copy>(
+    py: Python<'py>,
+    flat: &[T],
+    n: usize,
+) -> Bound<'py, PyArray2<T>> {
     PyArray1::from_slice(py, flat)
         .reshape([n, flat.len() / n])
         .expect("n rows of equal length")
@@ -39,7 +50,12 @@ impl PyBatch {
     /// "next_step" (Gymnasium) or "same_step" (stable-baselines3).
     #[new]
     #[pyo3(signature = (config, n_envs, threads=0, autoreset="next_step"))]
-    fn new(config: PyRef<'_, PyConfig>, n_envs: usize, threads: usize, autoreset: &str) -> PyResult<PyBatch> {
+    fn new(
+        config: PyRef<'_, PyConfig>,
+        n_envs: usize,
+        threads: usize,
+        autoreset: &str,
+    ) -> PyResult<PyBatch> {
         let autoreset = match autoreset {
             "next_step" => Autoreset::NextStep,
             "same_step" => Autoreset::SameStep,
@@ -85,10 +101,7 @@ impl PyBatch {
     }
 
     /// Rewards, terminated and truncated flags of the last step.
-    fn results<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>) {
+    fn results<'py>(&self, py: Python<'py>) -> Results<'py> {
         let b = self.batch.buffers();
         (
             PyArray1::from_slice(py, &b.rewards),

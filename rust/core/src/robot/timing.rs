@@ -299,7 +299,7 @@ impl Timing {
         let c = &self.cfg;
         let (dx, dy) = (e[0] - s[0], e[1] - s[1]);
         let length = dx.hypot(dy);
-        if !(length > 1e-9) {
+        if length.is_nan() || length <= 1e-9 {
             return Err(Infeasible::DegenerateSweep);
         }
         let d = [dx / length, dy / length];
