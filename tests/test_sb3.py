@@ -96,3 +96,16 @@ def test_maskable_ppo_trains_under_vec_monitor(tmp_path: object) -> None:
     actions, _ = model.predict(obs, action_masks=masks, deterministic=True)
     assert actions.shape == (4,)
     assert masks[np.arange(4), actions].all(), "a masked policy only takes valid actions"
+
+
+def test_pixel_terminal_observations() -> None:
+    env = SortVecEnv(2, n_objects=[3, 3], obs_mode="state+pixels")
+    env.seed(1)
+    obs = env.reset()
+    assert obs["pixels"].shape == (2, 84, 84, 3)
+    for step in range(3):
+        obs, _, dones, infos = env.step(np.array([step, step]))
+    assert dones.all()
+    terminal = infos[0]["terminal_observation"]
+    assert terminal["pixels"].shape == (84, 84, 3) and terminal["state"].shape == (46,)
+    assert not np.array_equal(terminal["pixels"], obs["pixels"][0])

@@ -140,3 +140,24 @@ def test_bad_num_envs_raise() -> None:
     for bad in (0, -2):
         with pytest.raises(ValueError, match="num_envs"):
             SortVectorEnv(bad)
+
+
+def test_pixel_observations_and_tiled_render() -> None:
+    env = gym.make_vec(
+        ID,
+        num_envs=3,
+        vectorization_mode="vector_entry_point",
+        obs_mode="state+pixels",
+        render_mode="rgb_array",
+    )
+    obs, _ = env.reset(seed=0)
+    assert obs["state"].shape == (3, 46) and obs["pixels"].shape == (3, 84, 84, 3)
+    assert env.observation_space.contains(obs)
+    single = gym.make(ID, obs_mode="pixels")
+    for i in range(3):
+        o, _ = single.reset(seed=i)
+        np.testing.assert_array_equal(obs["pixels"][i], o)
+    grid = env.render()
+    assert grid.shape == (2 * 256, 2 * 256, 3)
+    obs, *_ = env.step(np.zeros(3, dtype=np.int64))
+    assert env.observation_space.contains(obs)

@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
-from forearm_push.vector import check_actions, seed_streams
+from forearm_push.vector import batch_obs, check_actions, seed_streams
 
 KINDS = ("pick", "push")
 
@@ -57,7 +57,7 @@ class SortVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._started = True
-        return self._batch.obs()
+        return batch_obs(self._batch, self._prototype.obs_mode)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = check_actions(
@@ -74,7 +74,8 @@ class SortVecEnv(VecEnv):
         rewards, terminated, truncated = self._batch.results()
         raw = self._batch.info()
         dones = terminated | truncated
-        final = self._batch.final_obs() if dones.any() else None
+        mode = self._prototype.obs_mode
+        final = batch_obs(self._batch, mode, finals=True) if dones.any() else None
         infos: list[dict[str, Any]] = []
         for i in range(self.num_envs):
             info = {
@@ -89,10 +90,12 @@ class SortVecEnv(VecEnv):
             }
             if dones[i]:
                 assert final is not None
-                info["terminal_observation"] = final[i]
+                info["terminal_observation"] = (
+                    {k: v[i] for k, v in final.items()} if isinstance(final, dict) else final[i]
+                )
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             infos.append(info)
-        return self._batch.obs(), rewards.astype(np.float32), dones, infos
+        return batch_obs(self._batch, mode), rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
         """Nothing to release: the batch lives in this process."""
@@ -134,4 +137,4 @@ class SortVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        return list(self._batch.render_frames())

@@ -38,6 +38,29 @@ def seed_streams(seed: int | list[int | None] | None, n: int) -> list[int | None
     return [None if s is None else stream_seed(gym.utils.seeding.np_random(s)[0]) for s in seeds]
 
 
+def batch_obs(batch: Batch, obs_mode: str, finals: bool = False) -> Any:
+    """The batch's observations in ``obs_mode`` (``finals``: those that ended episodes)."""
+    state = batch.final_obs() if finals else batch.obs()
+    if obs_mode == "state":
+        return state
+    pixels = batch.pixels(finals)
+    if obs_mode == "pixels":
+        return pixels
+    return {"state": state, "pixels": pixels}
+
+
+def tile(frames: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """Frames (n, h, w, 3) laid out on a near-square grid, blank cells black."""
+    n, h, w, c = frames.shape
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    grid = np.zeros((rows * h, cols * w, c), dtype=np.uint8)
+    for i, frame in enumerate(frames):
+        r, k = divmod(i, cols)
+        grid[r * h : (r + 1) * h, k * w : (k + 1) * w] = frame
+    return grid
+
+
 def check_actions(actions: Any, n: int, n_actions: int) -> NDArray[np.int64]:
     """Actions as an int64 array of shape (n,), or a ``ValueError`` naming the problem."""
     a = np.asarray(actions)
@@ -64,7 +87,8 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
 
     metadata: dict[str, Any] = {  # noqa: RUF012
         "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "render_modes": [],
+        "render_modes": ["rgb_array"],
+        "render_fps": 4,
     }
 
     def __init__(
@@ -78,8 +102,8 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
     ) -> None:
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is not one of [None, 'rgb_array']")
         self.config = load_config(config, **overrides)
         # gym.make_vec passes the registered step limit; like the TimeLimit wrapper of a
         # single env, the lower of it and task.max_steps truncates.
@@ -94,7 +118,8 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._n_actions = int(single.action_space.n)
-        self.render_mode = None
+        self.obs_mode = single.obs_mode
+        self.render_mode = render_mode
         self._started = False
 
     def reset(
@@ -110,7 +135,7 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         super().reset(seed=seed if isinstance(seed, int) else None)
         self._batch.reset(seed_streams(seed, self.num_envs))
         self._started = True
-        return self._batch.obs(), {}
+        return batch_obs(self._batch, self.obs_mode), {}
 
     def step(
         self, actions: Any
@@ -131,7 +156,14 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         for key in INFO_KEYS:
             infos[key] = raw[key]
             infos[f"_{key}"] = stepped
-        return self._batch.obs(), rewards, terminated, truncated, infos
+        return batch_obs(self._batch, self.obs_mode), rewards, terminated, truncated, infos
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """``rgb_array``: every env's frame tiled on a near-square grid."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode='rgb_array'")
+            return None
+        return tile(self._batch.render_frames())
 
     def action_masks(self) -> NDArray[np.bool_]:
         """Masks of every env, shape (num_envs, 2 N), True where valid."""

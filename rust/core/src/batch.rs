@@ -3,6 +3,7 @@
 //! Each env owns its seed stream, and envs never share state, so results are bit-identical
 //! whatever the thread count, and identical to the same tasks stepped one by one.
 
+use crate::render::{RenderError, Renderer};
 use crate::task::{ActionKind, Model, Status, Task, TaskError};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -42,6 +43,9 @@ pub enum BatchError {
         /// The number of envs.
         expected: usize,
     },
+    /// The pixel renderer could not be built.
+    #[error("pixel observations: {0}")]
+    Render(RenderError),
     /// One env failed.
     #[error("env {index}: {error}")]
     Env {
@@ -88,9 +92,19 @@ pub struct Buffers {
     pub final_obs: Vec<f32>,
 }
 
+/// One env's pixel observation: its renderer and images.
+struct Painter {
+    renderer: Renderer,
+    pixels: Vec<u8>,
+    /// SameStep: the image that ended the last episode.
+    final_pixels: Vec<u8>,
+}
+
 /// N tasks of one model on a thread pool.
 pub struct Batch {
     tasks: Vec<Task>,
+    /// Per env, when observations carry pixels.
+    painters: Vec<Option<Painter>>,
     /// Envs whose episode ended in the last step (NextStep resets them on the next).
     done: Vec<bool>,
     pool: rayon::ThreadPool,
@@ -103,6 +117,7 @@ struct Row<'a> {
     obs: &'a mut [f32],
     masks: &'a mut [bool],
     final_obs: &'a mut [f32],
+    painter: Option<&'a mut Painter>,
 }
 
 impl Batch {
@@ -124,6 +139,23 @@ impl Batch {
                 message: e.to_string(),
             })?;
         let tasks: Vec<Task> = (0..n_envs).map(|_| Task::new(model.clone())).collect();
+        let config = &model.config;
+        let painters = (0..n_envs)
+            .map(|_| {
+                if !config.task.obs_mode.has_pixels() {
+                    return Ok(None);
+                }
+                let r = &config.render;
+                let renderer = Renderer::new(r.pixel_width, r.pixel_height, config)?;
+                let len = r.pixel_width as usize * r.pixel_height as usize * 3;
+                Ok(Some(Painter {
+                    renderer,
+                    pixels: vec![0; len],
+                    final_pixels: vec![0; len],
+                }))
+            })
+            .collect::<Result<Vec<_>, RenderError>>()
+            .map_err(BatchError::Render)?;
         let (obs_len, n_actions) = (tasks[0].obs_len(), tasks[0].n_actions());
         let buffers = Buffers {
             obs: vec![0.0; n_envs * obs_len],
@@ -144,6 +176,7 @@ impl Batch {
         };
         Ok(Batch {
             tasks,
+            painters,
             done: vec![false; n_envs],
             pool,
             autoreset,
@@ -171,6 +204,28 @@ impl Batch {
         &self.tasks
     }
 
+    /// Writes every env's pixel observation of the last call (or, with `finals`, the
+    /// images that ended episodes in the last SameStep step), one after the other, into
+    /// `out`; false when observations carry no pixels.
+    pub fn write_pixels(&self, finals: bool, out: &mut Vec<u8>) -> bool {
+        out.clear();
+        for p in &self.painters {
+            let Some(p) = p else { return false };
+            out.extend_from_slice(if finals { &p.final_pixels } else { &p.pixels });
+        }
+        true
+    }
+
+    /// Draws every env with `renderer`, one frame after the other, into `out`.
+    pub fn render_frames(&self, renderer: &mut Renderer, out: &mut Vec<u8>) {
+        out.clear();
+        let mut frame = Vec::new();
+        for task in &self.tasks {
+            task.draw(renderer, &mut frame);
+            out.extend_from_slice(&frame);
+        }
+    }
+
     /// The buffers of the last call.
     pub fn buffers(&self) -> &Buffers {
         &self.buffers
@@ -196,18 +251,23 @@ impl Batch {
         let n_actions = self.tasks[0].n_actions();
         let b = &mut self.buffers;
         let tasks = &mut self.tasks;
+        let painters = &mut self.painters;
         self.pool.install(|| {
             tasks
                 .par_iter_mut()
+                .zip(painters.par_iter_mut())
                 .zip(b.obs.par_chunks_mut(obs_len))
                 .zip(b.masks.par_chunks_mut(n_actions))
                 .zip(seeds.par_iter())
                 .enumerate()
-                .try_for_each(|(index, (((task, obs), masks), &seed))| {
+                .try_for_each(|(index, ((((task, painter), obs), masks), &seed))| {
                     task.reset(seed)
                         .map_err(|error| BatchError::Env { index, error })?;
                     task.write_obs(obs);
                     task.write_masks(masks);
+                    if let Some(p) = painter {
+                        task.draw(&mut p.renderer, &mut p.pixels);
+                    }
                     Ok(())
                 })
         })?;
@@ -239,10 +299,12 @@ impl Batch {
             .chunks_mut(obs_len)
             .zip(b.masks.chunks_mut(n_actions))
             .zip(b.final_obs.chunks_mut(obs_len))
-            .map(|((obs, masks), final_obs)| Row {
+            .zip(self.painters.iter_mut())
+            .map(|(((obs, masks), final_obs), painter)| Row {
                 obs,
                 masks,
                 final_obs,
+                painter: painter.as_mut(),
             })
             .collect::<Vec<_>>();
         let scalars = self
@@ -304,6 +366,9 @@ fn step_one(
         *done = false;
         task.write_obs(row.obs);
         task.write_masks(row.masks);
+        if let Some(p) = row.painter {
+            task.draw(&mut p.renderer, &mut p.pixels);
+        }
         return Ok(Scalars {
             reward: 0.0,
             terminated: false,
@@ -336,15 +401,22 @@ fn step_one(
         is_success: r.status == Status::Success,
     };
     let finished = terminated || r.truncated;
+    let mut painter = row.painter;
     match (finished, autoreset) {
         (true, Autoreset::SameStep) => {
             task.write_obs(row.final_obs);
+            if let Some(p) = painter.as_deref_mut() {
+                task.draw(&mut p.renderer, &mut p.final_pixels);
+            }
             task.reset(None)?;
         }
         (true, Autoreset::NextStep) => *done = true,
         (false, _) => {}
     }
     task.write_obs(row.obs);
+    if let Some(p) = painter {
+        task.draw(&mut p.renderer, &mut p.pixels);
+    }
     if *done {
         // The next action is ignored: any is fine, and an all-false mask breaks samplers.
         row.masks.fill(true);

@@ -1,11 +1,12 @@
 //! `forearm_push._core.Batch`: N tasks stepped in parallel with the GIL released.
 
 use crate::config::PyConfig;
-use crate::env::model;
+use crate::env::{model, renderer};
 use crate::errors::InvalidActionError;
 use forearm_push_core::batch::{Autoreset, Batch, BatchError};
+use forearm_push_core::render::Renderer;
 use forearm_push_core::task::TaskError;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{PyArray1, PyArray2, PyArray4, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -14,6 +15,9 @@ use pyo3::types::PyDict;
 #[pyclass(name = "Batch", module = "forearm_push._core")]
 pub struct PyBatch {
     batch: Batch,
+    /// `render()` frames.
+    frames: Renderer,
+    pixel_shape: [usize; 3],
 }
 
 /// Rewards, terminated and truncated, one entry per env.
@@ -69,7 +73,12 @@ impl PyBatch {
             return Err(PyValueError::new_err("num_envs must be at least 1, got 0"));
         }
         let batch = Batch::new(model(&config)?, n_envs, threads, autoreset).map_err(to_py)?;
-        Ok(PyBatch { batch })
+        let r = &config.inner.render;
+        Ok(PyBatch {
+            batch,
+            frames: renderer(r.width, r.height, &config.inner)?,
+            pixel_shape: [r.pixel_height as usize, r.pixel_width as usize, 3],
+        })
     }
 
     /// Resets every env; `seeds[i]` restarts env i's seed stream, None continues it.
@@ -134,6 +143,32 @@ impl PyBatch {
             .get(i)
             .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
         Ok(crate::conv::points_array(py, &task.scene().positions))
+    }
+
+    /// Pixel observations of the last call, (n, h, w, 3) uint8 (with `finals`, the images
+    /// that ended episodes in the last same-step step); None without pixel observations.
+    #[pyo3(signature = (finals=false))]
+    fn pixels<'py>(&self, py: Python<'py>, finals: bool) -> Option<Bound<'py, PyArray4<u8>>> {
+        let mut out = Vec::new();
+        if !self.batch.write_pixels(finals, &mut out) {
+            return None;
+        }
+        let [h, w, c] = self.pixel_shape;
+        Some(
+            PyArray1::from_vec(py, out)
+                .reshape([self.batch.len(), h, w, c])
+                .expect("n images"),
+        )
+    }
+
+    /// Every env's `render()` frame, (n, height, width, 3) uint8.
+    fn render_frames<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray4<u8>> {
+        let mut out = Vec::new();
+        self.batch.render_frames(&mut self.frames, &mut out);
+        let (h, w) = (self.frames.height() as usize, self.frames.width() as usize);
+        PyArray1::from_vec(py, out)
+            .reshape([self.batch.len(), h, w, 3])
+            .expect("n frames")
     }
 
     /// Number of envs.
