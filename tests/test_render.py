@@ -4,13 +4,17 @@ check_env."""
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from PIL import Image
 
 import forearm_push
+import forearm_push.policies
+from forearm_push.cli import main
 
 ID = forearm_push.registration.SORT_V0
 RED, BLUE = 0, 1
@@ -83,3 +87,49 @@ def test_bad_render_settings_raise() -> None:
         gym.make(ID, obs_mode="voxels")
     with pytest.raises(forearm_push.ConfigError, match=r"render\.pixel_width"):
         gym.make(ID, pixel_width=0)
+
+
+def test_sweeps_are_animated(env: gym.Env) -> None:
+    env.reset(seed=4)
+    u = env.unwrapped
+    slots = u.slots
+    push = slots + int(np.flatnonzero(u.action_masks()[slots:])[0])
+    before = u.positions.copy()
+    frames = u.animate(push, frames=6)
+    assert len(frames) == 6 and all(f.shape == (256, 256, 3) for f in frames)
+    assert len({f.tobytes() for f in frames}) == 6, "the pusher moves from frame to frame"
+    np.testing.assert_array_equal(u.positions, before)
+    final = u.predict(push)["positions"]
+    u.step(push)
+    np.testing.assert_array_equal(u.positions, final)
+    assert len(u.animate(0)) == 1, "a pick is one frame"
+
+
+def test_render_command_writes_an_animation(tmp_path: Path) -> None:
+    out = tmp_path / "episode.gif"
+    assert main(["render", "--policy", "greedy", "--seed", "1", "--n-objects", "3",
+                 "--out", str(out)]) == 0  # fmt: skip
+    with Image.open(out) as gif:
+        assert gif.format == "GIF" and gif.n_frames > 3
+        assert gif.size == (256, 256)
+    with pytest.raises(ValueError, match="gif"):
+        main(["render", "--out", str(tmp_path / "episode.avi")])
+
+
+def test_record_video_works_on_the_env(tmp_path: Path) -> None:
+    env = gym.wrappers.RecordVideo(
+        gym.make(ID, render_mode="rgb_array", n_objects=[3, 3]),
+        str(tmp_path / "videos"),
+        episode_trigger=lambda _: True,
+        disable_logger=True,
+    )
+    obs, _ = env.reset(seed=0)
+    policy = forearm_push.policies.GreedyPolicy()
+    done = False
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    env.close()
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000

@@ -92,7 +92,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_bench.add_argument("--num-envs", type=int, default=64)
     p_bench.add_argument("--seconds", type=float, default=2.0, help="per measurement")
     p_bench.add_argument("--json", default=None, help="write the numbers here")
+    p_render = sub.add_parser("render", help="an animation of one episode, sweeps animated")
+    p_render.add_argument("--policy", default="greedy")
+    p_render.add_argument("--seed", type=int, default=0)
+    p_render.add_argument("--n-objects", type=int, default=None)
+    p_render.add_argument("--out", default="episode.gif", help=".gif, or .mp4 with imageio")
+    p_render.add_argument("--fps", type=float, default=12.0)
+    p_render.add_argument("--config", default=None, help="TOML file of keys that differ")
     args = parser.parse_args(argv)
+    if args.command == "render":
+        from forearm_push import video
+
+        path = video.main(args.policy, args.seed, args.out, args.config, args.fps, args.n_objects)
+        Console().print(f"wrote {path}")
+        return 0
     if args.command == "bench":
         from forearm_push import bench
 

@@ -127,7 +127,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     * v0: Initial version.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012
 
     def __init__(
         self,
@@ -181,10 +181,12 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        reward, terminated, truncated, info = self._core.step(self._action_index(action))
-        del info["positions"]
+        index = self._action_index(action)
         if self.render_mode == "human":
-            self.render()
+            for frame in self._core.animate(index):
+                self._show(frame)
+        reward, terminated, truncated, info = self._core.step(index)
+        del info["positions"]
         return self._obs(), reward, terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
@@ -240,6 +242,14 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         """What ``action`` would do (``positions`` after it, ``duration``, ``action_valid``,
         ``moved``), without changing the environment."""
         return self._core.predict(self._action_index(action))
+
+    def animate(self, action: Any, frames: int = 12) -> list[NDArray[np.uint8]]:
+        """Frames (render.height, render.width, 3) of ``action``, its sweep animated (frame k
+        is the sweep cut at k / frames and settled), the last one its outcome; nothing
+        changes. A pick gives one frame."""
+        if frames < 1:
+            raise ValueError(f"frames must be at least 1, got {frames}")
+        return self._core.animate(self._action_index(action), frames)
 
     def get_state(self) -> TaskState:
         """A snapshot of the whole state (table, generator, counters) for ``set_state``."""

@@ -3,36 +3,40 @@
 //! Top-down, zero gravity. The objects are dynamic disks, the robot base a fixed disk at
 //! the origin, and the pusher a kinematic position-based cuboid moved along the planned
 //! sweep ([`crate::push::PushPlan`]) at a constant speed, then held at the sweep's end while
-//! the world settles.
+//! the world settles. Rapier computes in `f32`; positions cross the boundary as `f64`.
 //!
 //! # Table friction
 //!
 //! Coulomb friction between each disk and the table is a joint from a fixed table body to
 //! the disk with three velocity motors (target 0, rigid) whose forces are capped at
-//! `mu m g` along x and y and `(2/3) mu m g R` about the spin axis (the friction moment of a
-//! uniformly loaded disk). Being solved with the contacts, it is true *static* friction: a
-//! disk pressed by less than `mu m g` stays put. An explicit force opposing last step's
-//! velocity cannot do that — a pressed disk starts every step from rest with no friction
-//! and creeps at a speed proportional to the step, which made pushes of several disks
-//! depend on the step by centimetres. The per-axis cap is a square, not a circle: a disk
-//! sliding diagonally feels up to `sqrt 2` times too much friction (only the first
-//! millimetre after contact ends, since a released disk stops within 1.3 mm).
+//! `mu m g` along and across the push direction and at `(2/3) mu m g R` about the spin axis
+//! (the friction moment of a uniformly loaded disk). Solved with the contacts, it is true
+//! *static* friction: a disk pressed by less than `mu m g` stays put. An explicit force
+//! opposing last step's velocity cannot do that — a pressed disk starts each step from rest
+//! without friction and creeps at a speed proportional to the step, which made pushes of
+//! several disks depend on the step by centimetres. The per-axis cap is a square aligned
+//! with the push: exact for sliding along or across it, up to `sqrt 2` too strong for
+//! sliding diagonally to it.
 //!
 //! # Speed
 //!
-//! Only what can move is simulated:
-//! * an object enters the world when the pusher, or a moving body, comes within
+//! Only what can move is simulated, and nothing is left to rapier's sleeping (a sleeping
+//! body the kinematic pusher fails to wake gets thrown):
+//! * an object enters the world when the pusher, or something moving, comes within
 //!   [`ACTIVATION_GAP`] (plus what it can travel in a step) of it; until then it stands
 //!   where it is, which is what the physics says of an object nothing touches;
-//! * a body at rest with nothing moving within [`DEACTIVATION_GAP`] leaves the world again,
+//! * a body at rest that nothing moving is within [`DEACTIVATION_GAP`] of leaves the world,
 //!   keeping its place;
-//! * when every body in the world is at rest or rides rigidly with the pusher (same
-//!   velocity, no spin), the state is an equilibrium in the pusher's frame until the pusher
-//!   or a rider comes near something else, so the sweep jumps ahead to that point by whole
-//!   steps instead of stepping through it.
+//! * a *rider*, a disk on the pusher's face moving rigidly with it, is in neutral
+//!   equilibrium there: with nothing but other riders within [`DEACTIVATION_GAP`], it leaves
+//!   the world and is carried along with the pusher until something comes near;
+//! * when nothing in the world moves but the pusher, the sweep jumps whole steps ahead to
+//!   where the pusher or a carried rider comes near something.
 //!
-//! Nothing uses rapier's sleeping (a sleeping body the kinematic pusher fails to wake gets
-//! thrown), so what is in the world is simulated every step.
+//! Both shortcuts stop two steps before the sweep's end, where riders let go of the pusher
+//! and coast. They replay the physics of an equilibrium, so they change results only by
+//! rounding, which a chaotic push (a disk pushed nearly head-on through another, say) can
+//! amplify like any other rounding.
 //!
 //! # Determinism
 //!
@@ -44,32 +48,32 @@ use crate::config::{Config, PushConfig};
 use crate::push::{PushPlan, PusherRect};
 use rapier2d::prelude::*;
 
-/// Gap (m) between the pusher or a moving body and an object outside the world at which
-/// the object is put in: above rapier's contact prediction distance (2 cm), so the contact
-/// exists, speculatively, before the two can touch.
+/// Gap (m) between the pusher or a moving object and an object out of the world at which
+/// the latter enters it: above rapier's contact prediction distance (2 cm), so their
+/// contact exists, speculatively, before the two can touch.
 pub const ACTIVATION_GAP: f64 = 0.025;
 
-/// Gap (m) from anything moving beyond which a body at rest leaves the world (larger than
-/// [`ACTIVATION_GAP`], so bodies don't flicker in and out).
+/// Gap (m) beyond which from anything moving a body at rest (or anything but riders, for a
+/// rider) leaves the world: larger than [`ACTIVATION_GAP`], so bodies don't flicker.
 pub const DEACTIVATION_GAP: f64 = 0.035;
 
-/// Speed (m/s, a disk's spin counted as its rim speed) under which a body counts as at
-/// rest, or as riding with the pusher when it is its speed difference to the pusher.
+/// Speed (m/s; a disk's spin counts as its rim speed) under which a body is at rest, or,
+/// as its speed relative to the pusher, rides with it.
 pub const QUIET_SPEED: f64 = 2e-4;
-
-/// Distance (m) within which a disk counts as touching the pusher's face: above the
-/// contact penetration the solver leaves under load.
-const FACE_CONTACT: f64 = 1e-3;
 
 /// Displacement (m) past which an object counts as moved by a push.
 pub const MOVED_THRESHOLD: f64 = 1e-4;
+
+/// Distance (m) within which a disk touches the pusher's face, for riders: above the
+/// contact penetration the solver leaves under load.
+const FACE_CONTACT: f64 = 1e-3;
 
 /// Table-friction torque on a spinning disk, as a multiple of `mu m g R`: the integral of
 /// the friction moment over a uniformly loaded disk is `(2/3) mu m g R`.
 const SPIN_FRICTION_ARM: f64 = 2.0 / 3.0;
 
 /// Damping of the friction motors: large enough to make them rigid velocity constraints
-/// (their compliance `1 / (dt damping)` is then negligible), the force cap doing the rest.
+/// (their compliance `1 / (dt damping)` is then negligible); the force cap does the rest.
 const MOTOR_DAMPING: f32 = 1e6;
 
 /// What a simulated push did.
@@ -77,23 +81,21 @@ const MOTOR_DAMPING: f32 = 1e6;
 pub struct PushOutcome {
     /// Physics steps of the sweep.
     pub sweep_steps: usize,
-    /// Sweep steps jumped over in equilibrium (see the module docs).
+    /// Sweep steps jumped over while nothing but the pusher moved (see the module docs).
     pub skipped_steps: usize,
     /// Physics steps of the settling phase after the sweep.
     pub settle_steps: usize,
-    /// Deepest overlap seen between the pusher and any object, after any step (m, exact
+    /// Deepest overlap between the pusher and any object after any step (m, exact
     /// rectangle-disk geometry; 0 if they never overlapped).
     pub max_penetration: f64,
     /// Bit `i` is set when object `i` ended more than [`MOVED_THRESHOLD`] from its start.
     pub moved: u64,
     /// Whether every speed fell below `physics.settle_speed` within `physics.settle_time`.
     pub settled: bool,
-    /// TEMP
-    pub body_steps: usize,
 }
 
 impl PushOutcome {
-    /// Total physics steps.
+    /// Physics steps taken, sweep and settling.
     pub fn steps(&self) -> usize {
         self.sweep_steps + self.settle_steps
     }
@@ -115,12 +117,22 @@ pub struct PushSim {
     pusher: RigidBodyHandle,
     /// The fixed body the friction joints hold on to.
     table: RigidBodyHandle,
-    /// The rapier body of each object while it is in the world.
+    /// Each object's rapier body while it is in the world.
     handles: Vec<Option<RigidBodyHandle>>,
-    /// Where each object stands while it is out of the world.
+    /// Where each object stands while it is out of the world and not carried.
     rest: Vec<[f64; 2]>,
+    /// Bit `i` set while the pusher carries object `i` (out of the world).
+    carried: u64,
+    /// A carried object's centre relative to the pusher's.
+    offsets: Vec<[f64; 2]>,
     /// The objects in the world, in the order they entered.
     active: Vec<usize>,
+    /// The pusher's centre now.
+    at: [f64; 2],
+    /// The push direction.
+    dir: [f64; 2],
+    /// The pusher's speed (0 once the sweep has ended).
+    speed: f64,
     push: PushConfig,
     radius: f64,
     mass: f64,
@@ -133,15 +145,6 @@ pub struct PushSim {
     friction_torque: f32,
     settle_speed: f64,
     max_settle_steps: usize,
-    /// Bit `i` set while the pusher carries object `i` (out of the world).
-    carried: u64,
-    /// A carried object's centre relative to the pusher's.
-    offsets: Vec<[f64; 2]>,
-    /// The pusher's centre now, its direction and speed (0 once the sweep ends).
-    at: [f64; 2],
-    dir: [f64; 2],
-    speed: f64,
-    jump: bool,
 }
 
 impl PushSim {
@@ -152,48 +155,28 @@ impl PushSim {
         world.gravity = Vector::ZERO;
         let params = &mut world.integration_parameters;
         params.dt = ph.dt as f32;
+        // Rapier's iterations are substeps, each with its own position update.
         params.num_solver_iterations = ph.solver_iterations;
         // Recycled contacts keep their points for up to 5 cm of relative motion: far too
         // stale for 3 cm disks rolling along each other.
         params.contact_recycling = false;
-        if let Ok(v) = std::env::var("STAB") {
-            params.num_internal_stabilization_iterations = v.parse().unwrap();
-        }
-        if let Ok(v) = std::env::var("PGS") {
-            params.num_internal_pgs_iterations = v.parse().unwrap();
-        }
-        if std::env::var("FRICBIAS").is_ok() {
-            params.friction_in_bias_pass = true;
-        }
-        if std::env::var("WSJ").is_ok() {
-            params.warmstart_joints = true;
-        }
-        if std::env::var("NOCCD").is_ok() {
-            params.max_ccd_substeps = 0;
-        }
-        if let Ok(v) = std::env::var("RECYC") {
-            params.contact_recycling = true;
-            params.normalized_contact_recycle_distance = v.parse().unwrap();
-        }
-        if let Ok(v) = std::env::var("PRED") {
-            params.normalized_prediction_distance = v.parse().unwrap();
-        }
-        if let Ok(v) = std::env::var("CHZ") {
-            params.contact_softness.natural_frequency = v.parse().unwrap();
-        }
-        if let Ok(v) = std::env::var("CZETA") {
-            params.contact_softness.damping_ratio = v.parse().unwrap();
-        }
+        // Nothing here is fast enough to tunnel.
+        params.max_ccd_substeps = 0;
         let r = config.scene.object_radius;
         let m = config.scene.object_mass;
         let friction_force = ph.table_friction * m * ph.gravity;
-        let mut sim = PushSim {
+        PushSim {
             world,
             pusher: RigidBodyHandle::invalid(),
             table: RigidBodyHandle::invalid(),
             handles: Vec::new(),
             rest: Vec::new(),
+            carried: 0,
+            offsets: Vec::new(),
             active: Vec::new(),
+            at: [0.0; 2],
+            dir: [1.0, 0.0],
+            speed: 0.0,
             push: config.push.clone(),
             radius: r,
             mass: m,
@@ -204,55 +187,14 @@ impl PushSim {
             friction_torque: (SPIN_FRICTION_ARM * friction_force * r) as f32,
             settle_speed: ph.settle_speed,
             max_settle_steps: (ph.settle_time / ph.dt).ceil() as usize,
-            carried: 0,
-            offsets: Vec::new(),
-            at: [0.0; 2],
-            dir: [1.0, 0.0],
-            speed: 0.0,
-            jump: std::env::var("NOJUMP").is_err(),
-        };
-        sim.reset();
-        sim
-    }
-
-    /// Rebuilds the world with only the base, the table and the pusher, keeping the
-    /// pipeline's scratch memory.
-    fn reset(&mut self) {
-        let w = &mut self.world;
-        w.islands = IslandManager::new();
-        w.broad_phase = DefaultBroadPhase::default();
-        w.narrow_phase = NarrowPhase::new();
-        w.bodies = RigidBodySet::new();
-        w.colliders = ColliderSet::new();
-        w.impulse_joints = ImpulseJointSet::new();
-        w.multibody_joints = MultibodyJointSet::new();
-        w.soft_bodies = SoftBodySet::new();
-        w.insert(
-            RigidBodyBuilder::fixed(),
-            ColliderBuilder::ball(self.base_radius as f32)
-                .friction(self.friction)
-                .restitution(self.restitution),
-        );
-        self.table = w.insert_body(RigidBodyBuilder::fixed());
-        let (pusher, _) = w.insert(
-            RigidBodyBuilder::kinematic_position_based().can_sleep(false),
-            ColliderBuilder::cuboid(
-                (self.push.pusher_width / 2.0) as f32,
-                (self.push.pusher_length / 2.0) as f32,
-            )
-            .friction(self.friction)
-            .restitution(self.restitution),
-        );
-        self.pusher = pusher;
-        self.handles.clear();
-        self.active.clear();
+        }
     }
 
     /// Simulates the push `plan` of the objects at `positions` (disk centres, m), the pusher
     /// moving at `speed` (m/s), and writes the final centres to `out` (same order).
     ///
     /// # Panics
-    /// If there are more than 64 objects, or `speed` is not positive.
+    /// If there are more than 64 objects, or `speed` is not positive and finite.
     pub fn simulate(
         &mut self,
         positions: &[[f64; 2]],
@@ -261,25 +203,16 @@ impl PushSim {
         out: &mut Vec<[f64; 2]>,
     ) -> PushOutcome {
         assert!(positions.len() <= 64, "at most 64 objects");
-        assert!(speed > 0.0, "the pusher speed must be positive");
-        self.reset();
-        self.handles.resize(positions.len(), None);
-        self.rest.clear();
-        self.rest.extend_from_slice(positions);
-        self.carried = 0;
-        self.offsets.clear();
-        self.offsets.resize(positions.len(), [0.0; 2]);
-        self.at = plan.start;
-        self.dir = plan.dir;
-        self.speed = speed;
-
-        let dt = self.world.integration_parameters.dt as f64;
+        assert!(
+            speed > 0.0 && speed.is_finite(),
+            "the pusher speed must be positive"
+        );
+        self.reset(positions, plan, speed);
         let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
         let pose_at = |s: f64| Pose::new(to_vec(plan.centre_at(s)), angle);
-        self.world.bodies[self.pusher].set_position(pose_at(0.0), true);
 
         let length = plan.length();
-        let step_length = speed * dt;
+        let step_length = speed * self.world.integration_parameters.dt as f64;
         let steps = (length / step_length).ceil() as usize;
         let mut outcome = PushOutcome {
             sweep_steps: 0,
@@ -288,15 +221,12 @@ impl PushSim {
             max_penetration: 0.0,
             moved: 0,
             settled: false,
-            body_steps: 0,
         };
         let mut k = 0;
         while k < steps {
             k += 1;
             let s = (k as f64 * step_length).min(length);
-            // Riders are carried, and the sweep jumps, only up to two steps before its end,
-            // where the riders let go of the pusher and must be simulated.
-            let shortcuts = self.jump && k + 2 < steps;
+            let shortcuts = k + 2 < steps;
             self.advance(
                 pose_at(s),
                 plan.centre_at(s),
@@ -321,11 +251,11 @@ impl PushSim {
             }
         }
 
-        let end_pose = pose_at(length);
+        let end = pose_at(length);
         self.speed = 0.0;
         while outcome.settle_steps < self.max_settle_steps && self.max_speed() >= self.settle_speed
         {
-            self.advance(end_pose, plan.end, 0.0, false, &mut outcome);
+            self.advance(end, plan.end, 0.0, false, &mut outcome);
             outcome.settle_steps += 1;
         }
         outcome.settled = self.max_speed() < self.settle_speed;
@@ -343,10 +273,55 @@ impl PushSim {
         outcome
     }
 
+    /// Rebuilds the world with only the base, the table and the pusher at the start of
+    /// `plan` (keeping the pipeline's scratch memory), every object out of it.
+    fn reset(&mut self, positions: &[[f64; 2]], plan: &PushPlan, speed: f64) {
+        let w = &mut self.world;
+        w.islands = IslandManager::new();
+        w.broad_phase = DefaultBroadPhase::default();
+        w.narrow_phase = NarrowPhase::new();
+        w.bodies = RigidBodySet::new();
+        w.colliders = ColliderSet::new();
+        w.impulse_joints = ImpulseJointSet::new();
+        w.multibody_joints = MultibodyJointSet::new();
+        w.soft_bodies = SoftBodySet::new();
+        w.insert(
+            RigidBodyBuilder::fixed(),
+            ColliderBuilder::ball(self.base_radius as f32)
+                .friction(self.friction)
+                .restitution(self.restitution),
+        );
+        self.table = w.insert_body(RigidBodyBuilder::fixed());
+        let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
+        let (pusher, _) = w.insert(
+            RigidBodyBuilder::kinematic_position_based()
+                .pose(Pose::new(to_vec(plan.start), angle))
+                .can_sleep(false),
+            ColliderBuilder::cuboid(
+                (self.push.pusher_width / 2.0) as f32,
+                (self.push.pusher_length / 2.0) as f32,
+            )
+            .friction(self.friction)
+            .restitution(self.restitution),
+        );
+        self.pusher = pusher;
+        self.handles.clear();
+        self.handles.resize(positions.len(), None);
+        self.rest.clear();
+        self.rest.extend_from_slice(positions);
+        self.carried = 0;
+        self.offsets.clear();
+        self.offsets.resize(positions.len(), [0.0; 2]);
+        self.active.clear();
+        self.at = plan.start;
+        self.dir = plan.dir;
+        self.speed = speed;
+    }
+
     /// One physics step with the pusher moving to `pose` (centre `next`), `travel` from
     /// where it is: objects enter the world, the world steps, the pusher's overlap is
-    /// recorded, bodies at rest leave the world, and (with `shortcuts`) lone riders are
-    /// carried out of it.
+    /// recorded, bodies at rest leave the world and, with `shortcuts`, lone riders are
+    /// carried out of it (without, all carried riders come back).
     fn advance(
         &mut self,
         pose: Pose,
@@ -360,7 +335,6 @@ impl PushSim {
         self.world.bodies[self.pusher].set_next_kinematic_position(pose);
         self.world.step();
         self.at = next;
-        outcome.body_steps += self.active.len();
         for i in 0..self.handles.len() {
             if self.handles[i].is_some() || self.is_carried(i) {
                 let depth = rect.disk_penetration(self.centre(i), self.radius);
@@ -390,26 +364,30 @@ impl PushSim {
         }
     }
 
-    /// Whether object `m` moves (in the world and not at rest, or carried), and how far it
-    /// can get within a step (m).
+    fn body(&self, i: usize) -> &RigidBody {
+        &self.world.bodies[self.handles[i].expect("object in the world")]
+    }
+
+    /// If object `m` moves (in the world and not at rest, or carried by a pusher moving
+    /// `travel` a step), how far it can get within a step, doubled for safety (m).
     fn reach_of(&self, m: usize, travel: f64) -> Option<f64> {
-        match self.handles[m] {
-            Some(h) => {
-                let body = &self.world.bodies[h];
-                let dt = self.world.integration_parameters.dt as f64;
-                (!is_at_rest(body, self.radius)).then(|| 2.0 * body.linvel().length() as f64 * dt)
-            }
-            None => self.is_carried(m).then_some(2.0 * travel),
+        if self.handles[m].is_some() {
+            let body = self.body(m);
+            let dt = self.world.integration_parameters.dt as f64;
+            (!is_at_rest(body, self.radius)).then(|| 2.0 * body.linvel().length() as f64 * dt)
+        } else {
+            self.is_carried(m).then_some(2.0 * travel)
         }
     }
 
     /// Puts into the world every object the pusher (at its next pose `pusher`, `travel`
     /// ahead) or a moving object could reach within the next step, and every carried rider
-    /// anything not carried comes near (all of them without `carrying`).
+    /// something not carried comes near (every carried rider, unless `carrying`).
     fn activate_near(&mut self, pusher: PusherRect, travel: f64, carrying: bool) {
         let r = self.radius;
         let reach = 2.0 * r + ACTIVATION_GAP;
         let n = self.handles.len();
+        // An object entering can bring others in: repeat until nothing changes.
         let mut changed = true;
         while changed {
             changed = false;
@@ -440,15 +418,12 @@ impl PushSim {
         }
     }
 
-    /// Adds object `j` where it stands (or, carried, where the pusher carries it, moving
-    /// with it), with its table-friction joint.
+    /// Puts object `j` into the world where it stands (a carried rider where the pusher
+    /// carries it, moving with it), with its table-friction joint.
     fn insert(&mut self, j: usize) {
         let p = self.centre(j);
         let v = if self.is_carried(j) {
-            Vector::new(
-                (self.speed * self.dir[0]) as f32,
-                (self.speed * self.dir[1]) as f32,
-            )
+            to_vec([self.speed * self.dir[0], self.speed * self.dir[1]])
         } else {
             Vector::ZERO
         };
@@ -463,7 +438,9 @@ impl PushSim {
                 .friction(self.friction)
                 .restitution(self.restitution),
         );
-        let mut joint = GenericJointBuilder::new(JointAxesMask::empty());
+        // Motor axes along and across the push, where most sliding happens.
+        let frame = Pose::rotation(self.dir[1].atan2(self.dir[0]) as f32);
+        let mut joint = GenericJointBuilder::new(JointAxesMask::empty()).local_frame1(frame);
         for (axis, cap) in [
             (JointAxis::LinX, self.friction_force),
             (JointAxis::LinY, self.friction_force),
@@ -481,25 +458,23 @@ impl PushSim {
         self.active.push(j);
     }
 
-    /// Takes object `i` out of the world (its centre stays `centre(i)`).
+    /// Takes the `k`-th object in the world out of it (the caller records where it is).
     fn remove(&mut self, k: usize) {
         let i = self.active.remove(k);
-        let handle = self.handles[i].take().expect("in the world");
+        let handle = self.handles[i].take().expect("object in the world");
         self.world.remove_body(handle);
     }
 
-    /// Takes out of the world every body at rest that nothing moving (the pusher at `pusher`,
-    /// or a moving object) is within [`DEACTIVATION_GAP`] of.
+    /// Takes out of the world every body at rest that nothing moving (the pusher at
+    /// `pusher`, or a moving object) is within [`DEACTIVATION_GAP`] of.
     fn deactivate_resting(&mut self, pusher: PusherRect) {
         let r = self.radius;
         let mut k = 0;
         while k < self.active.len() {
             let i = self.active[k];
             let p = self.centre(i);
-            let resting = is_at_rest(
-                &self.world.bodies[self.handles[i].expect("in the world")],
-                r,
-            ) && pusher.signed_distance(p) - r > DEACTIVATION_GAP
+            let resting = is_at_rest(self.body(i), r)
+                && pusher.signed_distance(p) - r > DEACTIVATION_GAP
                 && (0..self.handles.len()).all(|m| {
                     m == i
                         || self.reach_of(m, 0.0).is_none()
@@ -514,25 +489,23 @@ impl PushSim {
         }
     }
 
-    /// Carries out of the world every rider — a disk on the pusher's face moving rigidly
-    /// with it, which is then in neutral equilibrium — that nothing but other riders is
-    /// within [`DEACTIVATION_GAP`] of: it moves with the pusher until something comes near.
+    /// Carries out of the world every rider (a disk on the pusher's face moving rigidly
+    /// with it) that nothing but riders is within [`DEACTIVATION_GAP`] of.
     fn carry_riders(&mut self, pusher: PusherRect) {
         let r = self.radius;
         let mut riders = 0u64;
         for &i in &self.active {
-            let body = &self.world.bodies[self.handles[i].expect("in the world")];
+            let body = self.body(i);
             let v = body.linvel();
             let slip = (v.x as f64 - self.speed * self.dir[0])
                 .hypot(v.y as f64 - self.speed * self.dir[1]);
             if slip > QUIET_SPEED || body.angvel().abs() as f64 * r > QUIET_SPEED {
                 continue;
             }
-            // Only a disk on the pushing face is in neutral equilibrium there: one pushed
-            // through another, or by a corner, can slip off at any time.
+            // Only a disk on the pushing face is in neutral equilibrium: one pushed through
+            // another, or by a corner, can slip off at any time.
             let [u, v] = pusher.to_local(self.centre(i));
-            let touch = pusher.half_width + r;
-            if (u - touch).abs() <= FACE_CONTACT && v.abs() <= pusher.half_length {
+            if (u - pusher.half_width - r).abs() <= FACE_CONTACT && v.abs() <= pusher.half_length {
                 riders |= 1 << i;
             }
         }
@@ -549,29 +522,6 @@ impl PushSim {
         let carry = (0..self.handles.len())
             .filter(|&i| riders >> i & 1 == 1 && alone(i))
             .fold(0u64, |mask, i| mask | 1 << i);
-        if std::env::var("DBGC").is_ok() {
-            for &i in &self.active {
-                let body = &self.world.bodies[self.handles[i].unwrap()];
-                let v = body.linvel();
-                let slip = (v.x as f64 - self.speed * self.dir[0])
-                    .hypot(v.y as f64 - self.speed * self.dir[1]);
-                let [u, vv] = pusher.to_local(self.centre(i));
-                let why = if is_at_rest(body, r) {
-                    "rest".to_string()
-                } else if riders >> i & 1 == 0 {
-                    format!(
-                        "slip={slip:.1e} w={:.1e} u-touch={:.1e} v={vv:.3}",
-                        body.angvel(),
-                        u - pusher.half_width - r
-                    )
-                } else if carry >> i & 1 == 0 {
-                    "notalone".to_string()
-                } else {
-                    "carry".to_string()
-                };
-                eprintln!("C {i} {why}");
-            }
-        }
         let mut k = 0;
         while k < self.active.len() {
             let i = self.active[k];
@@ -596,7 +546,6 @@ impl PushSim {
         let d = self.dir;
         let n = self.handles.len();
         let pusher = PusherRect::new(self.at, d, &self.push);
-        let gap = 2.0 * r + ACTIVATION_GAP;
         let mut free = f64::INFINITY;
         for j in (0..n).filter(|&j| !self.is_carried(j)) {
             let q = self.centre(j);
@@ -604,7 +553,7 @@ impl PushSim {
                 free = free.min(s);
             }
             for i in (0..n).filter(|&i| self.is_carried(i)) {
-                free = free.min(ray_travel(self.centre(i), q, d, gap));
+                free = free.min(ray_travel(self.centre(i), q, d, 2.0 * r + ACTIVATION_GAP));
             }
         }
         for i in (0..n).filter(|&i| self.is_carried(i)) {
@@ -614,16 +563,11 @@ impl PushSim {
         Some(free)
     }
 
-    /// Largest speed in the world, counting a disk's spin as its rim speed (m/s).
+    /// Largest speed in the world, a disk's spin counted as its rim speed (m/s).
     fn max_speed(&self) -> f64 {
         self.active
             .iter()
-            .map(|&i| {
-                speed_of(
-                    &self.world.bodies[self.handles[i].expect("in the world")],
-                    self.radius,
-                )
-            })
+            .map(|&i| speed_of(self.body(i), self.radius))
             .fold(0.0, f64::max)
     }
 }
@@ -640,7 +584,7 @@ fn is_at_rest(body: &RigidBody, r: f64) -> bool {
 /// How far a point at `p` moving along the unit vector `d` travels before it comes within
 /// `reach` of `q` (0 if it already is, infinite if it never does).
 fn ray_travel(p: [f64; 2], q: [f64; 2], d: [f64; 2], reach: f64) -> f64 {
-    let w = [q[0] - p[0], q[1] - p[1]];
+    let w = sub(q, p);
     let dist2 = w[0] * w[0] + w[1] * w[1];
     if dist2 <= reach * reach {
         return 0.0;

@@ -122,6 +122,24 @@ impl PySortCore {
         image(py, rgb, &self.frames)
     }
 
+    /// `frames` images of an action at `render()` size, the sweep animated, without
+    /// changing the task; the last is the outcome.
+    #[pyo3(signature = (action, frames=12))]
+    fn animate<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: i64,
+        frames: usize,
+    ) -> PyResult<Vec<Bound<'py, PyArray3<u8>>>> {
+        let a = self.action(action)?;
+        let (task, renderer) = (&mut self.task, &mut self.frames);
+        let images = py.detach(|| task.animate(a, frames, renderer));
+        Ok(images
+            .into_iter()
+            .map(|rgb| image(py, rgb, &self.frames))
+            .collect())
+    }
+
     /// The pixel observation (render.pixel_height, render.pixel_width, 3) uint8.
     fn pixels<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray3<u8>> {
         let mut rgb = Vec::new();
