@@ -236,9 +236,8 @@ def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console
             r = cell[(method, n)]
             red = r["reduction_vs_pick_place"]
             red_s = "" if red is None or method == BASELINE else f" ({100 * red:+.0f}%)"
-            cells.append(
-                f"{r['time_mean']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}]{red_s}"
-            )
+            half = (r["time_ci_high"] - r["time_ci_low"]) / 2
+            cells.append(f"{r['time_mean']:.1f} ±{half:.1f}{red_s}")
         table.add_row(str(n), *cells)
     averages = [average_reduction(rows, m) for m in methods]
     table.add_row(
