@@ -105,3 +105,12 @@ def test_bad_inputs_raise_naming_the_problem(tmp_path: Path) -> None:
     with pytest.raises(UrdfError, match="elbow_joint"):
         UR5.from_urdf(str(tilted))
     robot.fk(np.zeros(6))
+
+
+def test_version_is_the_crate_version() -> None:
+    import tomllib
+
+    import forearm_push
+
+    cargo = tomllib.loads((URDF.parents[3] / "Cargo.toml").read_text())
+    assert forearm_push.__version__ == cargo["workspace"]["package"]["version"]

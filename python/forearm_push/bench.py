@@ -47,8 +47,10 @@ def single_env(n: int, seconds: float) -> float:
     return rate(run, seconds)
 
 
-def batch_env(n: int, num_envs: int, threads: int, seconds: float) -> float:
-    env = SortVectorEnv(num_envs, threads=threads, n_objects=[n, n])
+def batch_env(
+    n: int, num_envs: int, threads: int, seconds: float, obs_mode: str = "state"
+) -> float:
+    env = SortVectorEnv(num_envs, threads=threads, n_objects=[n, n], obs_mode=obs_mode)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -114,6 +116,7 @@ def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None
     for n in counts:
         one = batch_env(n, num_envs, 1, seconds)
         two = batch_env(n, num_envs, 2, seconds)
+        pixels = batch_env(n, num_envs, 2, seconds, obs_mode="pixels")
         g1, gb = greedy(n, num_envs, seconds)
         rows.append({
             "n": n,
@@ -121,6 +124,8 @@ def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None
             "batch_1_thread_steps_per_s": one,
             "batch_2_threads_steps_per_s": two,
             "thread_scaling": two / one,
+            "batch_2_threads_pixels_steps_per_s": pixels,
+            "pixels_vs_state": pixels / two,
             "async_2_workers_steps_per_s": async_env(n, 2, seconds),
             "greedy_decisions_per_s": g1,
             "greedy_batched_decisions_per_s": gb,
@@ -135,6 +140,8 @@ def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None
         ("batch 1T", "batch_1_thread_steps_per_s"),
         ("batch 2T", "batch_2_threads_steps_per_s"),
         ("2T/1T", "thread_scaling"),
+        ("2T pixels", "batch_2_threads_pixels_steps_per_s"),
+        ("pixels/state", "pixels_vs_state"),
         ("async 2W", "async_2_workers_steps_per_s"),
         ("batch/async", "batch_vs_async"),
         ("greedy/s", "greedy_decisions_per_s"),

@@ -80,5 +80,15 @@ fn decisions(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, steps, decisions);
+fn durations(c: &mut Criterion) {
+    let timing = Timing::new(Ur5::embedded(), Config::default().timing).unwrap();
+    c.bench_function("pick_duration", |b| {
+        b.iter(|| black_box(timing.pick(black_box([-0.45, 0.12]), black_box([-0.32, -0.2]))))
+    });
+    c.bench_function("push_duration", |b| {
+        b.iter(|| black_box(timing.push(black_box([-0.5, 0.1]), black_box([-0.3, -0.1]))))
+    });
+}
+
+criterion_group!(benches, durations, steps, decisions);
 criterion_main!(benches);
