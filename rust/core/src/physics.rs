@@ -8,15 +8,22 @@
 //! # Table friction
 //!
 //! Coulomb friction between each disk and the table is a joint from a fixed table body to
-//! the disk with three velocity motors (target 0, rigid) whose forces are capped at
-//! `mu m g` along and across the push direction and at `(2/3) mu m g R` about the spin axis
-//! (the friction moment of a uniformly loaded disk). Solved with the contacts, it is true
-//! *static* friction: a disk pressed by less than `mu m g` stays put. An explicit force
-//! opposing last step's velocity cannot do that — a pressed disk starts each step from rest
-//! without friction and creeps at a speed proportional to the step, which made pushes of
-//! several disks depend on the step by centimetres. The per-axis cap is a square aligned
-//! with the push: exact for sliding along or across it, up to `sqrt 2` too strong for
-//! sliding diagonally to it.
+//! the disk with three velocity motors (target 0), solved with the contacts:
+//! * at rest, rigid motors along and across the push, capped at `mu m g`: true *static*
+//!   friction, a disk pressed by less than that stays put (the cap is per axis, a square:
+//!   up to `sqrt 2` more holding force diagonally);
+//! * sliding at speed `s`, the axes turn with the velocity: along it a rigid motor capped
+//!   at `mu m g` (kinetic friction opposite the sliding, stopping the disk exactly), across
+//!   it the damper `mu m g / s` that Coulomb friction linearises to (a sideways velocity
+//!   `w` turns the friction by `w / s`) — isotropic, unlike a fixed square, which held a
+//!   disk grazed by the pusher's corner sideways and let the corner carry it 50 cm;
+//! * spin: a rigid motor capped at `(2/3) mu m g R`, the friction moment of a uniformly
+//!   loaded disk.
+//!
+//! An explicit force opposing last step's velocity instead cannot hold a disk still: a
+//! pressed disk starts each step from rest without friction and creeps at a speed
+//! proportional to the step, which made pushes of several disks depend on the step by
+//! centimetres.
 //!
 //! # Speed
 //!
@@ -53,8 +60,8 @@ use rapier2d::prelude::*;
 /// contact exists, speculatively, before the two can touch.
 pub const ACTIVATION_GAP: f64 = 0.025;
 
-/// Gap (m) beyond which from anything moving a body at rest (or anything but riders, for a
-/// rider) leaves the world: larger than [`ACTIVATION_GAP`], so bodies don't flicker.
+/// Gap (m) to anything moving beyond which a body at rest leaves the world (for a rider:
+/// to anything but riders); larger than [`ACTIVATION_GAP`], so bodies don't flicker.
 pub const DEACTIVATION_GAP: f64 = 0.035;
 
 /// Speed (m/s; a disk's spin counts as its rim speed) under which a body is at rest, or,
@@ -71,6 +78,10 @@ const FACE_CONTACT: f64 = 1e-3;
 /// Table-friction torque on a spinning disk, as a multiple of `mu m g R`: the integral of
 /// the friction moment over a uniformly loaded disk is `(2/3) mu m g R`.
 const SPIN_FRICTION_ARM: f64 = 2.0 / 3.0;
+
+/// Sliding speed (m/s) under which the sideways friction damper stops growing, `mu m g`
+/// over this.
+const MIN_SLIDING_SPEED: f32 = 1e-3;
 
 /// Damping of the friction motors: large enough to make them rigid velocity constraints
 /// (their compliance `1 / (dt damping)` is then negligible); the force cap does the rest.
@@ -119,6 +130,8 @@ pub struct PushSim {
     table: RigidBodyHandle,
     /// Each object's rapier body while it is in the world.
     handles: Vec<Option<RigidBodyHandle>>,
+    /// Each object's table-friction joint while it is in the world.
+    joints: Vec<Option<ImpulseJointHandle>>,
     /// Where each object stands while it is out of the world and not carried.
     rest: Vec<[f64; 2]>,
     /// Bit `i` set while the pusher carries object `i` (out of the world).
@@ -170,6 +183,7 @@ impl PushSim {
             pusher: RigidBodyHandle::invalid(),
             table: RigidBodyHandle::invalid(),
             handles: Vec::new(),
+            joints: Vec::new(),
             rest: Vec::new(),
             carried: 0,
             offsets: Vec::new(),
@@ -307,6 +321,8 @@ impl PushSim {
         self.pusher = pusher;
         self.handles.clear();
         self.handles.resize(positions.len(), None);
+        self.joints.clear();
+        self.joints.resize(positions.len(), None);
         self.rest.clear();
         self.rest.extend_from_slice(positions);
         self.carried = 0;
@@ -332,6 +348,7 @@ impl PushSim {
     ) {
         let rect = PusherRect::new(next, self.dir, &self.push);
         self.activate_near(rect, travel, shortcuts);
+        self.align_friction();
         self.world.bodies[self.pusher].set_next_kinematic_position(pose);
         self.world.step();
         self.at = next;
@@ -451,17 +468,48 @@ impl PushSim {
                 .motor_velocity(axis, 0.0, MOTOR_DAMPING)
                 .motor_max_force(axis, cap);
         }
-        self.world
+        let joint = self
+            .world
             .impulse_joints
             .insert(self.table, handle, joint.build(), true);
+        self.joints[j] = Some(joint);
         self.handles[j] = Some(handle);
         self.active.push(j);
+    }
+
+    /// Points each sliding body's friction motors along and across its velocity: along it,
+    /// rigid with the `mu m g` cap, kinetic friction opposite the sliding; across it, the
+    /// damper Coulomb friction linearises to. A body at rest gets rigid motors along and
+    /// across the push: static friction, capped per axis.
+    fn align_friction(&mut self) {
+        let push_angle = self.dir[1].atan2(self.dir[0]) as f32;
+        for &i in &self.active {
+            let v = self.world.bodies[self.handles[i].expect("in the world")].linvel();
+            let speed = v.length();
+            let sliding = speed as f64 > QUIET_SPEED;
+            let angle = if sliding { v.y.atan2(v.x) } else { push_angle };
+            // Sliding at speed s, a sideways velocity w turns Coulomb friction by w / s: a
+            // sideways drag of mu m g w / s, a damper.
+            let damping = if sliding {
+                self.friction_force / speed.max(MIN_SLIDING_SPEED)
+            } else {
+                MOTOR_DAMPING
+            };
+            let joint = self
+                .world
+                .impulse_joints
+                .get_mut(self.joints[i].expect("in the world"), false)
+                .expect("joint exists");
+            joint.data.set_local_frame1(Pose::rotation(angle));
+            joint.data.set_motor_velocity(JointAxis::LinY, 0.0, damping);
+        }
     }
 
     /// Takes the `k`-th object in the world out of it (the caller records where it is).
     fn remove(&mut self, k: usize) {
         let i = self.active.remove(k);
         let handle = self.handles[i].take().expect("object in the world");
+        self.joints[i] = None;
         self.world.remove_body(handle);
     }
 

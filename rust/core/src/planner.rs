@@ -41,6 +41,11 @@ pub enum PlannerKind {
     },
 }
 
+/// Moved objects ending closer than this to the base axis are checked for reachability (m).
+const STRAND_CHECK_RADIUS: f64 = 0.25;
+/// Heuristic cost of an object left where the arm cannot pick it (m): more than any table.
+const STRANDED_HEURISTIC: f64 = 100.0;
+
 /// Lookahead cost of ending in failure (s): more than any real completion time.
 const FAILURE_COST: f64 = 1e6;
 /// Lookahead cost of each object left with no valid action (s).
@@ -73,15 +78,32 @@ pub struct Planner {
 }
 
 /// The heuristic after an outcome, the picked object counting 0 as in the paper.
+///
+/// Beyond the paper: an object the push leaves where the arm cannot pick it (pinned near the
+/// base, say) costs [`STRANDED_HEURISTIC`], since no later action may move it either. Only
+/// moved objects near the base are checked, so the cost is one IK check in rare cases.
 fn score(task: &Task, outcome: &Outcome) -> f64 {
     let scene = task.scene();
-    outcome
+    let goal_radius = task.model().config.scene.goal_radius;
+    let h: f64 = outcome
         .positions
         .iter()
         .enumerate()
         .filter(|&(i, _)| !(outcome.action.kind == ActionKind::Pick && i == outcome.action.object))
         .map(|(i, &p)| dist(p, scene.goal_of(i)))
-        .sum()
+        .sum();
+    let stranded = outcome
+        .moved
+        .iter()
+        .filter(|&&j| {
+            let p = outcome.positions[j];
+            let goal = scene.goal_of(j);
+            dist(p, [0.0, 0.0]) < STRAND_CHECK_RADIUS
+                && dist(p, goal) > goal_radius
+                && task.model().timing.pick(p, goal).is_err()
+        })
+        .count();
+    h + stranded as f64 * STRANDED_HEURISTIC
 }
 
 /// FNV-1a over the observation's bits, mixed with the seed.

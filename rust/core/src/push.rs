@@ -275,7 +275,7 @@ mod tests {
         assert!((r.signed_distance([1.0, 2.0]) + 0.04).abs() < 1e-12);
         assert!((r.signed_distance([1.0, 2.1]) - 0.06).abs() < 1e-12);
         assert!((r.signed_distance([1.2, 2.0]) - 0.04).abs() < 1e-12);
-        assert!((r.signed_distance([1.19, 2.07]) - 0.05).abs() < 1e-12);
+        assert!((r.signed_distance([1.19, 2.08]) - 0.05).abs() < 1e-12);
         let c = r.corners();
         assert!((c[0][0] - 0.84).abs() < 1e-12 && (c[0][1] - 2.04).abs() < 1e-12);
     }
@@ -285,10 +285,12 @@ mod tests {
         let push = Config::default().push;
         let dir = [0.6, 0.8];
         let r = PusherRect::new([0.0, 0.0], dir, &push);
-        let p = [0.5, 0.3];
-        let s = r.travel_until_within(p, 0.03).unwrap();
-        let moved = PusherRect::new(scale(dir, s), dir, &push);
-        assert!((moved.signed_distance(p) - 0.03).abs() < 1e-12);
+        // Ahead of the face, then ahead of a corner (0.02 m beside the face's end).
+        for p in [[0.5, 0.5], [0.564, 0.452]] {
+            let s = r.travel_until_within(p, 0.03).unwrap();
+            let moved = PusherRect::new(scale(dir, s), dir, &push);
+            assert!((moved.signed_distance(p) - 0.03).abs() < 1e-12);
+        }
         assert_eq!(r.travel_until_within([-0.5, -0.5], 0.03), None);
     }
 }
