@@ -8,6 +8,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use forearm_push_core::config::Config;
 use forearm_push_core::physics::PushSim;
 use forearm_push_core::push::{plan_push, PushPlan};
+use forearm_push_core::scene::Scene;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
@@ -21,46 +22,24 @@ struct Push {
     plan: PushPlan,
 }
 
-/// Samples `n` objects and two goals as DESIGN.md says and plans the push of a random
-/// object toward its goal; retries until the push is feasible.
+/// Samples a scene with `n` objects as the env does and plans the push of a random object
+/// toward its goal; retries until the push is feasible.
 fn sample_push(rng: &mut ChaCha8Rng, config: &Config, n: usize) -> Push {
-    let s = &config.scene;
-    let r = s.object_radius;
-    let point = |rng: &mut ChaCha8Rng| {
-        [
-            rng.random_range(s.workspace_x[0]..s.workspace_x[1]),
-            rng.random_range(s.workspace_y[0]..s.workspace_y[1]),
-        ]
-    };
-    let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
     loop {
-        let goals = loop {
-            let (a, b) = (point(rng), point(rng));
-            if dist(a, b) >= s.goal_min_separation {
-                break [a, b];
-            }
-        };
-        let mut positions: Vec<[f64; 2]> = Vec::with_capacity(n);
-        while positions.len() < n {
-            let p = point(rng);
-            let own_goal = goals[positions.len() % 2];
-            if dist(p, own_goal) >= s.goal_radius
-                && positions.iter().all(|&q| dist(p, q) >= 2.0 * r)
-            {
-                positions.push(p);
-            }
-        }
+        let scene = Scene::sample(&config.scene, n, rng).expect("the default workspace fits");
         let i = rng.random_range(0..n);
-        let goal = goals[i % 2];
         if let Ok(plan) = plan_push(
-            &positions,
+            &scene.positions,
             i,
-            goal,
-            r,
+            scene.goal_of(i),
+            config.scene.object_radius,
             config.robot.base_radius,
             &config.push,
         ) {
-            return Push { positions, plan };
+            return Push {
+                positions: scene.positions,
+                plan,
+            };
         }
     }
 }

@@ -6,6 +6,7 @@
 use forearm_push_core::config::Config;
 use forearm_push_core::physics::PushSim;
 use forearm_push_core::push::{plan_push, PushInfeasible, PushPlan, PusherRect, MAX_BACKOFF};
+use forearm_push_core::scene::Scene;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -21,47 +22,24 @@ struct Push {
     plan: PushPlan,
 }
 
-/// Samples a scene as DESIGN.md says (`n` objects, alternately red and blue, none closer
-/// than 2 r to another nor inside its own goal; goals at least `goal_min_separation` apart)
-/// and the push of a random object toward its goal, resampling until it is feasible.
+/// Samples a scene as the env does (`n` objects, half red and half blue, none closer than
+/// 2 r to another nor inside its own goal; goals at least `goal_min_separation` apart) and
+/// the push of a random object toward its goal, resampling until it is feasible.
 fn sample_push(rng: &mut ChaCha8Rng, config: &Config, n: usize) -> Push {
-    let s = &config.scene;
-    let r = s.object_radius;
-    let point = |rng: &mut ChaCha8Rng| {
-        [
-            rng.random_range(s.workspace_x[0]..s.workspace_x[1]),
-            rng.random_range(s.workspace_y[0]..s.workspace_y[1]),
-        ]
-    };
     loop {
-        let goals = loop {
-            let (a, b) = (point(rng), point(rng));
-            if dist(a, b) >= s.goal_min_separation {
-                break [a, b];
-            }
-        };
-        let mut positions: Vec<[f64; 2]> = Vec::with_capacity(n);
-        while positions.len() < n {
-            let p = point(rng);
-            let own_goal = goals[positions.len() % 2];
-            if dist(p, own_goal) >= s.goal_radius
-                && positions.iter().all(|&q| dist(p, q) >= 2.0 * r)
-            {
-                positions.push(p);
-            }
-        }
+        let scene = Scene::sample(&config.scene, n, rng).expect("the default workspace fits");
         let index = rng.random_range(0..n);
-        let goal = goals[index % 2];
+        let goal = scene.goal_of(index);
         if let Ok(plan) = plan_push(
-            &positions,
+            &scene.positions,
             index,
             goal,
-            r,
+            config.scene.object_radius,
             config.robot.base_radius,
             &config.push,
         ) {
             return Push {
-                positions,
+                positions: scene.positions,
                 index,
                 goal,
                 plan,
