@@ -16,13 +16,15 @@ fn model(n: usize) -> Arc<Model> {
     Arc::new(Model { config, timing })
 }
 
-/// A task reset to a scene where both the first pick and the first push are valid.
+/// A task reset to a scene where both the first pick and the first push are valid, its
+/// plans not yet computed (reset plans only until it finds one valid action).
 fn task(n: usize) -> Task {
     let mut task = Task::new(model(n));
     for seed in 0.. {
         task.reset(Some(seed)).unwrap();
         let masks = task.action_masks();
         if masks[0] && masks[task.slots()] {
+            task.reset(Some(seed)).unwrap();
             return task;
         }
     }
