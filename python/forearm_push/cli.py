@@ -10,6 +10,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from forearm_push.policies import NAMES
 from forearm_push.registration import SORT_V0
 
 
@@ -82,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_exp.add_argument("--scenes", type=int, default=None, help="scenes per object count")
     p_exp.add_argument("--n-min", type=int, default=None)
     p_exp.add_argument("--n-max", type=int, default=None)
-    p_exp.add_argument("--methods", nargs="+", default=None)
+    p_exp.add_argument("--methods", nargs="+", default=None, choices=NAMES)
     p_exp.add_argument("--workers", type=int, default=None, help="processes (0: one per core)")
     p_exp.add_argument("--out", default=None, help="output folder")
     p_exp.add_argument("--config", default=None, help="env config TOML of keys that differ")
@@ -93,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_bench.add_argument("--seconds", type=float, default=2.0, help="per measurement")
     p_bench.add_argument("--json", default=None, help="write the numbers here")
     p_render = sub.add_parser("render", help="an animation of one episode, sweeps animated")
-    p_render.add_argument("--policy", default="greedy")
+    p_render.add_argument("--policy", default="greedy", choices=NAMES)
     p_render.add_argument("--seed", type=int, default=0)
     p_render.add_argument("--n-objects", type=int, default=None)
     p_render.add_argument("--out", default="episode.gif", help=".gif, or .mp4 with imageio")

@@ -23,14 +23,7 @@ from rich.table import Table
 from tqdm import tqdm
 
 from forearm_push.config import load_config
-from forearm_push.policies import (
-    GreedyPolicy,
-    LookaheadPolicy,
-    PickPlacePolicy,
-    PlannerPolicy,
-    RandomPolicy,
-    TimeAwareGreedyPolicy,
-)
+from forearm_push.policies import NAMES, PlannerPolicy, make_policy
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
@@ -77,9 +70,9 @@ class Settings:
             )
         if self.scenes < 1:
             raise ValueError(f"scenes = {self.scenes}: need at least 1")
-        bad = [m for m in self.methods if m not in METHODS and m != "random"]
+        bad = [m for m in self.methods if m not in NAMES]
         if bad:
-            raise ValueError(f"unknown methods {bad}: choose from {[*METHODS, 'random']}")
+            raise ValueError(f"unknown methods {bad}: choose from {list(NAMES)}")
         if self.lookahead_depth < 1 or self.lookahead_beam < 1:
             raise ValueError("lookahead_depth and lookahead_beam must be at least 1")
 
@@ -97,26 +90,6 @@ class Episode:
     pushes: int
     invalid: int
     steps: int
-
-
-def make_policy(method: str, settings: Settings) -> PlannerPolicy:
-    """The policy a method name stands for."""
-    config = settings.config
-    if method == "pick_place":
-        return PickPlacePolicy(config, seed=settings.seed, order="random")
-    if method == "pick_place_greedy":
-        return PickPlacePolicy(config, seed=settings.seed, order="greedy")
-    if method == "greedy":
-        return GreedyPolicy(config, seed=settings.seed)
-    if method == "time_aware_greedy":
-        return TimeAwareGreedyPolicy(config, seed=settings.seed)
-    if method == "lookahead":
-        return LookaheadPolicy(
-            settings.lookahead_depth, settings.lookahead_beam, config, seed=settings.seed
-        )
-    if method == "random":
-        return RandomPolicy(config, seed=settings.seed)
-    raise ValueError(f"unknown method {method!r}")
 
 
 def scene_seed(settings: Settings, n: int, k: int) -> int:
@@ -149,7 +122,9 @@ def run_episode(policy: PlannerPolicy, method: str, n: int, k: int, settings: Se
 
 
 def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
-    policy = make_policy(method, settings)
+    policy = make_policy(
+        method, settings.config, settings.seed, settings.lookahead_depth, settings.lookahead_beam
+    )
     return [run_episode(policy, method, n, k, settings) for k in ks]
 
 

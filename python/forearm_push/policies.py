@@ -92,10 +92,26 @@ class LookaheadPolicy(PlannerPolicy):
         super().__init__(config, seed, depth=depth, beam=beam)
 
 
-POLICIES: dict[str, type[PlannerPolicy]] = {
-    "greedy": GreedyPolicy,
-    "time_aware_greedy": TimeAwareGreedyPolicy,
-    "random": RandomPolicy,
-    "pick_place": PickPlacePolicy,
-    "lookahead": LookaheadPolicy,
-}
+NAMES = (
+    "pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead", "random",
+)  # fmt: skip
+
+
+def make_policy(
+    name: str, config: ConfigLike = None, seed: int = 0, depth: int = 2, beam: int = 3
+) -> PlannerPolicy:
+    """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's."""
+    if name == "pick_place":
+        return PickPlacePolicy(config, seed=seed, order="random")
+    if name == "pick_place_greedy":
+        return PickPlacePolicy(config, seed=seed, order="greedy")
+    if name == "lookahead":
+        return LookaheadPolicy(depth, beam, config, seed=seed)
+    classes: dict[str, type[PlannerPolicy]] = {
+        "greedy": GreedyPolicy,
+        "time_aware_greedy": TimeAwareGreedyPolicy,
+        "random": RandomPolicy,
+    }
+    if name not in classes:
+        raise ValueError(f"unknown policy {name!r}: one of {list(NAMES)}")
+    return classes[name](config, seed=seed)

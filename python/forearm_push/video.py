@@ -10,19 +10,8 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from forearm_push.config import ConfigLike
-from forearm_push.policies import POLICIES, LookaheadPolicy, PickPlacePolicy, PlannerPolicy
+from forearm_push.policies import PlannerPolicy, make_policy
 from forearm_push.registration import SORT_V0
-
-
-def make_policy(name: str, config: ConfigLike, seed: int) -> PlannerPolicy:
-    """A shipped policy by name: greedy, time_aware_greedy, random, pick_place, lookahead."""
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}: one of {sorted(POLICIES)}")
-    if name == "pick_place":
-        return PickPlacePolicy(config, seed=seed)
-    if name == "lookahead":
-        return LookaheadPolicy(config=config, seed=seed)
-    return POLICIES[name](config, seed=seed)
 
 
 def episode_frames(
