@@ -198,6 +198,18 @@ def test_bad_scenes_raise_naming_the_problem(
     assert env.observation_space.contains(obs)
 
 
+def test_finished_tables_are_rejected_and_foreign_states_refused(env: ForearmPushSortEnv) -> None:
+    solved = {"positions": [[-0.3, -0.2], [-0.5, 0.2]], "colors": [0, 1], "goals": GOOD["goals"]}
+    with pytest.raises(SceneError, match="already sorted"):
+        env.reset(options={"scene": solved})
+    env.reset(seed=0)
+    small = ForearmPushSortEnv(max_objects=3, n_objects=[3, 3])
+    small.reset(seed=0)
+    with pytest.raises(ValueError, match="slots"):
+        small.set_state(env.get_state())
+    assert small.action_masks().shape == (6,)
+
+
 def test_bad_config_raises_naming_the_key() -> None:
     with pytest.raises(forearm_push.ConfigError, match="velocity_scalin"):
         gym.make(ID, config={"timing": {"velocity_scalin": 0.3}})

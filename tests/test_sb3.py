@@ -42,6 +42,7 @@ def test_vec_env_follows_sb3_conventions() -> None:
     assert dones.all() and rewards.dtype == np.float32 and (rewards < 0).all()
     for o, info in zip(obs, infos, strict=True):
         assert info["is_success"] and not info["TimeLimit.truncated"]
+        assert info["termination"] == "success"
         terminal = info["terminal_observation"]
         assert terminal.shape == (46,) and not np.array_equal(terminal, o)
     # After the autoreset the masks describe the new episode: nothing is sorted.

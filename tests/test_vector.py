@@ -18,6 +18,13 @@ def actions_for(masks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.array([rng.choice(np.flatnonzero(m)) for m in masks], dtype=np.int64)
 
 
+def encode(values: np.ndarray) -> bytes:
+    """Info values as bytes: numbers as float64, termination strings by their repr."""
+    if values.dtype == object and any(isinstance(v, str) or v is None for v in values):
+        return repr(values.tolist()).encode()
+    return np.asarray(values, dtype=np.float64).tobytes()
+
+
 def run_vector(threads: int, steps: int) -> list[tuple[bytes, ...]]:
     env = SortVectorEnv(N, threads=threads, max_episode_steps=40)
     obs, _ = env.reset(seed=100)
@@ -32,7 +39,7 @@ def run_vector(threads: int, steps: int) -> list[tuple[bytes, ...]]:
                 term.tobytes(),
                 trunc.tobytes(),
                 env.action_masks().tobytes(),
-                *(np.asarray(info[k], dtype=np.float64).tobytes() for k in INFO_KEYS),
+                *(encode(info[k]) for k in INFO_KEYS),
                 info["_duration"].tobytes(),
             )
         )
@@ -55,7 +62,7 @@ def run_singles(steps: int) -> list[tuple[bytes, ...]]:
                 o, _ = e.reset()
                 info = {"duration": 0.0, "elapsed": 0.0, "action_valid": True, "action_kind": 0,
                         "action_object": 0, "objects_moved": 0, "sorted": e._core.sorted,
-                        "is_success": False}  # fmt: skip
+                        "is_success": False, "termination": None}  # fmt: skip
                 rows.append((o, 0.0, False, False, info, False))
                 done[i] = False
                 continue
@@ -75,7 +82,7 @@ def run_singles(steps: int) -> list[tuple[bytes, ...]]:
                 np.array([r[2] for r in rows]).tobytes(),
                 np.array([r[3] for r in rows]).tobytes(),
                 masks.tobytes(),
-                *(np.array([r[4][k] for r in rows], dtype=np.float64).tobytes() for k in INFO_KEYS),
+                *(encode(np.array([r[4][k] for r in rows], dtype=object)) for k in INFO_KEYS),
                 np.array([r[5] for r in rows]).tobytes(),
             )
         )
@@ -111,6 +118,7 @@ def test_next_step_autoreset() -> None:
     for step in range(3):
         _, rew, term, _, info = env.step(np.array([step, step]))
     assert term.all() and info["is_success"].all() and (rew < 0).all()
+    assert info["termination"].tolist() == ["success", "success"]
     obs, rew, term, _, info = env.step(np.array([0, 0]))
     assert not term.any() and (rew == 0).all() and not info["_duration"].any()
     assert env.action_masks()[:, :3].all()
@@ -134,6 +142,15 @@ def test_bad_actions_raise_and_env_still_works(actions: np.ndarray, match: str) 
     with pytest.raises(ValueError, match=match):
         env.step(actions)
     env.step(np.array([0, 0]))
+
+
+def test_unseeded_envs_differ_and_numpy_seeds_work() -> None:
+    env = SortVectorEnv(3)
+    obs, _ = env.reset(seed=[None, None, None])
+    assert len({o.tobytes() for o in obs}) == 3
+    a, _ = SortVectorEnv(2).reset(seed=np.int64(5))
+    b, _ = SortVectorEnv(2).reset(seed=5)
+    np.testing.assert_array_equal(a, b)
 
 
 def test_bad_num_envs_raise() -> None:

@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
-from forearm_push.vector import batch_obs, check_actions, seed_streams
+from forearm_push.vector import TERMINATIONS, batch_obs, check_actions, seed_streams
 
 KINDS = ("pick", "push")
 
@@ -50,10 +50,7 @@ class SortVecEnv(VecEnv):
         )
 
     def reset(self) -> VecEnvObs:
-        seeds = self._seeds
-        if not self._started and all(s is None for s in seeds):
-            seeds = [int(s) for s in np.random.SeedSequence().generate_state(self.num_envs)]
-        self._batch.reset(seed_streams(list(seeds), self.num_envs))
+        self._batch.reset(seed_streams(list(self._seeds), self.num_envs, first=not self._started))
         self._reset_seeds()
         self._reset_options()
         self._started = True
@@ -87,6 +84,7 @@ class SortVecEnv(VecEnv):
                 "objects_moved": int(raw["objects_moved"][i]),
                 "sorted": int(raw["sorted"][i]),
                 "is_success": bool(raw["is_success"][i]),
+                "termination": TERMINATIONS[raw["status"][i]],
             }
             if dones[i]:
                 assert final is not None

@@ -15,7 +15,10 @@ from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, config_dict, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv, stream_seed
 
+TERMINATIONS = np.array([None, "success", "fallen", "stuck"], dtype=object)
+
 INFO_KEYS = (
+    "termination",
     "duration",
     "elapsed",
     "action_valid",
@@ -27,14 +30,21 @@ INFO_KEYS = (
 )
 
 
-def seed_streams(seed: int | list[int | None] | None, n: int) -> list[int | None]:
+def seed_streams(seed: int | list[int | None] | None, n: int, first: bool) -> list[int | None]:
     """The core seed stream of each env: env i seeded with ``seed + i`` (or ``seed[i]``) gets
-    the stream that a single env ``reset(seed=seed + i)`` gets."""
+    the stream that a single env ``reset(seed=seed + i)`` gets. An unseeded env continues its
+    stream, or on the ``first`` reset starts one from fresh entropy, as a single env does."""
     if seed is None:
-        return [None] * n
-    seeds = [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
+        seeds: list[int | None] = [None] * n
+    elif isinstance(seed, int | np.integer):
+        seeds = [int(seed) + i for i in range(n)]
+    else:
+        seeds = list(seed)
     if len(seeds) != n:
         raise ValueError(f"got {len(seeds)} seeds for {n} envs")
+    if first:
+        fresh = np.random.SeedSequence().generate_state(n)
+        seeds = [int(f) if s is None else s for s, f in zip(seeds, fresh, strict=True)]
     return [None if s is None else stream_seed(gym.utils.seeding.np_random(s)[0]) for s in seeds]
 
 
@@ -130,10 +140,8 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         if options:
             raise ValueError(f"options are not supported by the vector env, got {options!r}")
-        if seed is None and not self._started:
-            seed = int(np.random.SeedSequence().generate_state(1)[0])
-        super().reset(seed=seed if isinstance(seed, int) else None)
-        self._batch.reset(seed_streams(seed, self.num_envs))
+        super().reset(seed=int(seed) if isinstance(seed, int | np.integer) else None)
+        self._batch.reset(seed_streams(seed, self.num_envs, first=not self._started))
         self._started = True
         return batch_obs(self._batch, self.obs_mode), {}
 
@@ -153,6 +161,7 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         raw = self._batch.info()
         stepped = ~raw["reset"]
         infos: dict[str, Any] = {}
+        raw["termination"] = TERMINATIONS[raw["status"]]
         for key in INFO_KEYS:
             infos[key] = raw[key]
             infos[f"_{key}"] = stepped

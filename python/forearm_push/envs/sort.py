@@ -81,7 +81,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     the workspace rectangle (x in [-0.55, -0.25], y in [-0.30, 0.30]) at least 2 r apart and
     none inside its own goal, and the two goal centres in the same rectangle at least 0.30 m
     apart. ``reset(options={"scene": {"positions": (n, 2), "colors": (n,), "goals": (2, 2)}})``
-    starts from exactly that table instead (colours 0 red, 1 blue; validated).
+    starts from exactly that table instead (colours 0 red, 1 blue; validated: overlaps, NaN,
+    shapes and slot counts raise ``SceneError``, and so does a table already sorted or on
+    which no action is valid).
 
     ## Episode End
 

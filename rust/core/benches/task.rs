@@ -39,19 +39,19 @@ fn steps(c: &mut Criterion) {
         let push = t.slots() as i64;
         group.bench_with_input(BenchmarkId::new("pick", n), &n, |b, _| {
             b.iter(|| {
-                t.set_state(state.clone());
+                t.set_state(state.clone()).unwrap();
                 black_box(t.step(0).unwrap())
             })
         });
         group.bench_with_input(BenchmarkId::new("push", n), &n, |b, _| {
             b.iter(|| {
-                t.set_state(state.clone());
+                t.set_state(state.clone()).unwrap();
                 black_box(t.step(push).unwrap())
             })
         });
         group.bench_with_input(BenchmarkId::new("masks", n), &n, |b, _| {
             b.iter(|| {
-                t.set_state(state.clone());
+                t.set_state(state.clone()).unwrap();
                 black_box(t.action_masks())
             })
         });

@@ -87,6 +87,9 @@ pub struct Buffers {
     pub sorted: Vec<u32>,
     /// All sorted.
     pub is_success: Vec<bool>,
+    /// Episode status after the step: 0 running, 1 success, 2 fallen, 3 stuck (and 0 for
+    /// an episode cut by the step limit).
+    pub status: Vec<u8>,
     /// SameStep only: the observation that ended the episode, `n_envs x obs_len` (rows of
     /// envs that did not finish are left as they were).
     pub final_obs: Vec<f32>,
@@ -172,6 +175,7 @@ impl Batch {
             objects_moved: vec![0; n_envs],
             sorted: vec![0; n_envs],
             is_success: vec![false; n_envs],
+            status: vec![0; n_envs],
             final_obs: vec![0.0; n_envs * obs_len],
         };
         Ok(Batch {
@@ -334,6 +338,7 @@ impl Batch {
             b.objects_moved[i] = s.objects_moved;
             b.sorted[i] = s.sorted;
             b.is_success[i] = s.is_success;
+            b.status[i] = s.status;
         }
         Ok(())
     }
@@ -352,6 +357,7 @@ struct Scalars {
     objects_moved: u32,
     sorted: u32,
     is_success: bool,
+    status: u8,
 }
 
 fn step_one(
@@ -382,6 +388,7 @@ fn step_one(
             objects_moved: 0,
             sorted: task.sorted_count() as u32,
             is_success: false,
+            status: 0,
         });
     }
     let r = task.step(action)?;
@@ -399,6 +406,12 @@ fn step_one(
         objects_moved: r.outcome.moved.len() as u32,
         sorted: task.sorted_count() as u32,
         is_success: r.status == Status::Success,
+        status: match r.status {
+            Status::Running => 0,
+            Status::Success => 1,
+            Status::Fallen => 2,
+            Status::Stuck => 3,
+        },
     };
     let finished = terminated || r.truncated;
     let mut painter = row.painter;

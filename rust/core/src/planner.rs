@@ -260,9 +260,9 @@ impl Planner {
         for _ in 0..depth {
             let mut children = Vec::new();
             for (first, state, spent) in &frontier {
-                self.task.set_state(state.clone());
+                self.task.restore(state.clone());
                 for a in self.valid_actions(&[ActionKind::Pick, ActionKind::Push]) {
-                    self.task.set_state(state.clone());
+                    self.task.restore(state.clone());
                     let idx = self.index(a);
                     let r = self.task.step(idx as i64).expect("a valid action steps");
                     let cost = spent + r.outcome.duration;
@@ -287,14 +287,14 @@ impl Planner {
         }
         for (first, state, spent) in &frontier {
             if let Some(first) = first {
-                self.task.set_state(state.clone());
+                self.task.restore(state.clone());
                 // An object no action can move any more (pushed against the base, say)
                 // dooms the episode, however cheap the way there.
                 let stranded = self.task.stranded_count() as f64 * STRANDED_COST;
                 consider(&mut best, spent + estimate(&self.task) + stranded, *first);
             }
         }
-        self.task.set_state(root);
+        self.task.restore(root);
         best.map(|(_, a)| a)
     }
 }

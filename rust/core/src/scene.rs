@@ -75,6 +75,12 @@ pub enum SceneError {
     /// An object overlaps the robot base.
     #[error("object {0} overlaps the robot base")]
     OnRobotBase(usize),
+    /// Every object already sits in its goal: there is nothing to do.
+    #[error("every object is already sorted")]
+    AlreadySorted,
+    /// An object is off the table, or no action is valid on this table.
+    #[error("no action is valid on this table")]
+    Unplayable,
     /// Random sampling found no valid scene.
     #[error("could not sample a valid scene after {0} attempts: the workspace is too small for the objects")]
     SamplingFailed(usize),

@@ -86,6 +86,14 @@ pub enum TaskError {
         /// Why it is masked.
         reason: Invalid,
     },
+    /// A snapshot from a task with another slot count.
+    #[error("the state comes from an env with {state} slots, this one has {task}")]
+    StateMismatch {
+        /// Slots of the snapshot's task.
+        state: usize,
+        /// Slots of this task.
+        task: usize,
+    },
     /// The episode has ended: call reset.
     #[error("the episode has ended: call reset() before step()")]
     EpisodeOver,
@@ -180,6 +188,8 @@ pub struct TaskState {
     episode_seed: u64,
     /// The last valid action, drawn by [`Task::draw`].
     last: Overlay,
+    /// Slots of the task that took the snapshot.
+    slots: usize,
     steps: usize,
     elapsed: f64,
     status: Status,
@@ -223,6 +233,9 @@ const PLACEMENT_GRID_TRIES: usize = 64;
 /// How far past first contact a sweep must carry its object to count (m).
 const CONTACT_MARGIN: f64 = 0.005;
 
+/// Sampled tables tried before reset gives up on a config where no action is ever valid.
+const RESET_ATTEMPTS: usize = 100;
+
 /// Margin around the table in the observation bounds (m).
 const OBS_MARGIN: f64 = 0.5;
 
@@ -247,6 +260,7 @@ impl Task {
             stream: ChaCha8Rng::seed_from_u64(0),
             episode_seed: 0,
             last: Overlay::None,
+            slots: model.config.scene.max_objects,
             steps: 0,
             elapsed: 0.0,
             status: Status::Running,
@@ -304,30 +318,57 @@ impl Task {
         self.state.clone()
     }
 
-    /// Restores a snapshot from [`Task::get_state`].
-    pub fn set_state(&mut self, state: TaskState) {
+    /// Restores a snapshot from [`Task::get_state`] of a task with as many slots.
+    pub fn set_state(&mut self, state: TaskState) -> Result<(), TaskError> {
+        if state.slots != self.slots() {
+            return Err(TaskError::StateMismatch {
+                state: state.slots,
+                task: self.slots(),
+            });
+        }
+        self.restore(state);
+        Ok(())
+    }
+
+    /// Restores a snapshot this task took itself.
+    pub(crate) fn restore(&mut self, state: TaskState) {
         self.state = state;
     }
 
     /// Starts an episode: a random object count and scene, as configured. `Some(seed)`
     /// restarts the task's seed stream; `None` draws the episode from where it stands, so
-    /// a run of resets is a pure function of the last seed given.
+    /// a run of resets is a pure function of the last seed given. A sampled table on which
+    /// no action is valid is drawn again.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<(), TaskError> {
         let mut rng = self.episode_rng(seed);
-        let [lo, hi] = self.config().scene.n_objects;
-        let n = rng.random_range(lo..=hi);
-        let scene = Scene::sample(&self.config().scene, n, &mut rng)?;
-        self.start(scene, rng);
-        Ok(())
+        for _ in 0..RESET_ATTEMPTS {
+            let [lo, hi] = self.config().scene.n_objects;
+            let n = rng.random_range(lo..=hi);
+            let scene = Scene::sample(&self.config().scene, n, &mut rng)?;
+            self.start(scene, rng);
+            if self.state.status == Status::Running {
+                return Ok(());
+            }
+            rng = self.episode_rng(None);
+        }
+        Err(SceneError::Unplayable.into())
     }
 
     /// Starts an episode from a given table; the seed stream (as in [`Task::reset`]) drives
-    /// the place points. An invalid scene leaves the task as it was.
+    /// the place points. A table that is invalid, already sorted, or on which no action is
+    /// valid is rejected and leaves the task as it was.
     pub fn reset_to(&mut self, scene: Scene, seed: Option<u64>) -> Result<(), TaskError> {
         scene.validate(&self.config().scene, self.config().robot.base_radius)?;
+        let before = self.state.clone();
         let rng = self.episode_rng(seed);
         self.start(scene, rng);
-        Ok(())
+        let rejected = match self.state.status {
+            Status::Running => return Ok(()),
+            Status::Success => SceneError::AlreadySorted,
+            Status::Fallen | Status::Stuck => SceneError::Unplayable,
+        };
+        self.state = before;
+        Err(rejected.into())
     }
 
     fn episode_rng(&mut self, seed: Option<u64>) -> ChaCha8Rng {
@@ -377,6 +418,7 @@ impl Task {
             stream: self.state.stream.clone(),
             episode_seed,
             last: Overlay::None,
+            slots: self.slots(),
             steps: 0,
             elapsed: 0.0,
             status: Status::Running,

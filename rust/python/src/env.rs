@@ -253,8 +253,10 @@ impl PySortCore {
     }
 
     /// Restores a snapshot.
-    fn set_state(&mut self, state: PyRef<'_, PyTaskState>) {
-        self.task.set_state(state.state.clone());
+    fn set_state(&mut self, state: PyRef<'_, PyTaskState>) -> PyResult<()> {
+        self.task
+            .set_state(state.state.clone())
+            .map_err(ToPyErr::to_py)
     }
 
     /// Object centres, (n, 2).

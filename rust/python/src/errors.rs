@@ -72,6 +72,7 @@ impl ToPyErr for TaskError {
                 InvalidActionError::new_err(self.to_string())
             }
             TaskError::Scene(_) => SceneError::new_err(self.to_string()),
+            TaskError::StateMismatch { .. } => PyValueError::new_err(self.to_string()),
             TaskError::EpisodeOver => PyRuntimeError::new_err(self.to_string()),
         }
     }

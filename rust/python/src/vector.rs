@@ -132,6 +132,7 @@ impl PyBatch {
         d.set_item("sorted", PyArray1::from_slice(py, &b.sorted))?;
         d.set_item("is_success", PyArray1::from_slice(py, &b.is_success))?;
         d.set_item("reset", PyArray1::from_slice(py, &b.reset))?;
+        d.set_item("status", PyArray1::from_slice(py, &b.status))?;
         Ok(d)
     }
 
