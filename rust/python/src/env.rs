@@ -13,7 +13,6 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyRe
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::path::PathBuf;
 use std::sync::Arc;
 
 /// An opaque snapshot of a task (scene, generator, counters) for `set_state`.
@@ -47,11 +46,7 @@ pub fn image<'py>(py: Python<'py>, rgb: Vec<u8>, r: &Renderer) -> Bound<'py, PyA
 /// The shared model (robot, timing) of a config.
 pub fn model(config: &PyConfig) -> PyResult<Arc<Model>> {
     let cfg = config.inner.clone();
-    let robot = if cfg.robot.urdf.is_empty() {
-        Ur5::embedded()
-    } else {
-        Ur5::from_urdf_file(&PathBuf::from(&cfg.robot.urdf)).map_err(ToPyErr::to_py)?
-    };
+    let robot = Ur5::from_config(&cfg.robot).map_err(ToPyErr::to_py)?;
     let timing = Timing::new(robot, cfg.timing.clone()).map_err(ToPyErr::to_py)?;
     Ok(Arc::new(Model {
         config: cfg,

@@ -52,11 +52,9 @@ impl PyUr5 {
     #[new]
     #[pyo3(signature = (config=None))]
     fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
-        let robot = match config.as_ref().map(|c| c.inner.robot.urdf.clone()) {
-            Some(path) if !path.is_empty() => {
-                Ur5::from_urdf_file(&PathBuf::from(path)).map_err(ToPyErr::to_py)?
-            }
-            _ => Ur5::embedded(),
+        let robot = match config.as_ref() {
+            Some(c) => Ur5::from_config(&c.inner.robot).map_err(ToPyErr::to_py)?,
+            None => Ur5::embedded(),
         };
         PyUr5::build(robot, config.as_deref())
     }

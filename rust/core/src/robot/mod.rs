@@ -127,6 +127,15 @@ impl Ur5 {
         })
     }
 
+    /// The robot a `[robot]` config names: its `urdf` file, or the embedded UR5 when empty.
+    pub fn from_config(robot: &crate::config::RobotConfig) -> Result<Ur5, RobotError> {
+        if robot.urdf.is_empty() {
+            Ok(Ur5::embedded())
+        } else {
+            Ur5::from_urdf_file(Path::new(&robot.urdf))
+        }
+    }
+
     /// Loads a URDF file, as [`Ur5::from_urdf_str`]; a missing file is
     /// [`RobotError::FileNotFound`].
     pub fn from_urdf_file(path: &Path) -> Result<Ur5, RobotError> {
