@@ -41,6 +41,29 @@ def test_spaces_follow_the_slots(env: ForearmPushSortEnv) -> None:
     np.testing.assert_array_equal(colors.argmax(axis=1), env.colors)
 
 
+def test_goal_relative_layout_adds_offsets_to_the_own_goal() -> None:
+    env = gym.make(ID, state_layout="goal_relative").unwrapped
+    check_env(env, skip_render_check=True)
+    assert env.observation_space.shape == (86,)
+    absolute = gym.make(ID).unwrapped
+    obs, _ = env.reset(seed=4)
+    base, _ = absolute.reset(seed=4)
+    n = len(env.positions)
+    slots = obs[:80].reshape(10, 8)
+    np.testing.assert_array_equal(slots[:, :4], base[:40].reshape(10, 4))
+    np.testing.assert_array_equal(obs[80:], base[40:])
+    own = env.goals[env.colors]
+    np.testing.assert_allclose(slots[:n, 4:6], env.positions - own, atol=1e-6)
+    np.testing.assert_allclose(slots[:n, 6], np.linalg.norm(env.positions - own, axis=1), atol=1e-6)
+    assert np.all(slots[n:] == 0.0)
+    for _ in range(3):
+        obs, *_ = env.step(int(np.flatnonzero(env.action_masks())[0]))
+    slots = obs[:80].reshape(10, 8)
+    inside = np.linalg.norm(env.positions - env.goals[env.colors], axis=1) <= 0.15
+    np.testing.assert_array_equal(slots[:n, 7], inside)
+    assert slots[:n, 7].any(), "three picks sorted something"
+
+
 def rollout(seed: int, steps: int) -> list[tuple[object, ...]]:
     env = gym.make(ID).unwrapped
     obs, _ = env.reset(seed=seed)

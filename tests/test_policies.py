@@ -117,6 +117,16 @@ def test_single_and_batched_decisions_agree(policy: PlannerPolicy) -> None:
     assert batched.tolist() == single
 
 
+def test_planners_read_the_goal_relative_layout_alike() -> None:
+    relative = {"state_layout": "goal_relative"}
+    obs_a = np.stack([gym.make(ID).reset(seed=s)[0] for s in range(8)])
+    obs_r = np.stack([gym.make(ID, **relative).reset(seed=s)[0] for s in range(8)])
+    decided, _ = GreedyPolicy().predict(obs_a)
+    assert GreedyPolicy(relative).predict(obs_r)[0].tolist() == decided.tolist()
+    with pytest.raises(ValueError, match="entries"):
+        GreedyPolicy(relative).predict(obs_a)
+
+
 def test_policies_work_through_wrappers() -> None:
     env = gym.wrappers.RecordEpisodeStatistics(gym.make(ID, n_objects=[4, 4]))
     obs, _ = env.reset(seed=0)

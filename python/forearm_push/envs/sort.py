@@ -61,6 +61,12 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     the workspace along -x); positions beyond the bounds (only objects fallen off the table)
     are clipped to them.
 
+    With ``state_layout="goal_relative"`` (config ``task.state_layout``) each slot has 8
+    entries, ``Box(8 N + 6,)``: the four above, then the object's offset from its own goal
+    centre (dx, dy), that distance, and 1 if the object is sorted. The same features for every
+    object whatever its colour or slot, which is what lets a policy shared across slots
+    generalise over object counts (``agents/`` measures it). The goals stay at the end.
+
     With ``obs_mode="pixels"`` (config ``task.obs_mode``) the observation is instead the
     top-down image ``Box(0, 255, (render.pixel_height, render.pixel_width, 3), uint8)``
     (84 x 84 by default), and with ``"state+pixels"`` a ``Dict`` of both under ``"state"``

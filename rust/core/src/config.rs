@@ -200,6 +200,27 @@ impl ObsMode {
     }
 }
 
+/// What each slot of the state vector holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateLayout {
+    /// (x, y, is_red, is_blue): the paper's table as it is.
+    Absolute,
+    /// The absolute four, then the offset to the object's own goal centre (dx, dy), its
+    /// length and a sorted flag: what a policy needs for any object, whatever its slot.
+    GoalRelative,
+}
+
+impl StateLayout {
+    /// Floats per slot.
+    pub fn slot_len(self) -> usize {
+        match self {
+            StateLayout::Absolute => 4,
+            StateLayout::GoalRelative => 8,
+        }
+    }
+}
+
 /// `[render]`: image sizes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -230,6 +251,8 @@ pub struct TaskConfig {
     pub success_bonus: f64,
     /// What an observation holds.
     pub obs_mode: ObsMode,
+    /// What each slot of the state vector holds.
+    pub state_layout: StateLayout,
 }
 
 /// The whole configuration.

@@ -5,7 +5,7 @@
 //! placements draw from a generator seeded by (episode seed, step, object), so computing a
 //! plan early (for a mask) or late (for a step) gives the same answer.
 
-use crate::config::{Config, InvalidAction};
+use crate::config::{Config, InvalidAction, StateLayout};
 use crate::physics::PushSim;
 use crate::push::{self, PushPlan};
 use crate::render::{Overlay, Renderer};
@@ -288,9 +288,14 @@ impl Task {
         2 * self.slots()
     }
 
-    /// Length of the state observation: 4 per slot, 3 per goal.
+    /// Floats per slot in the state observation (4 or 8, by `task.state_layout`).
+    pub fn slot_len(&self) -> usize {
+        self.config().task.state_layout.slot_len()
+    }
+
+    /// Length of the state observation: [`Task::slot_len`] per slot, 3 per goal.
     pub fn obs_len(&self) -> usize {
-        4 * self.slots() + 6
+        self.slot_len() * self.slots() + 6
     }
 
     /// The current table.
@@ -388,7 +393,8 @@ impl Task {
             colors: Vec::with_capacity(slots),
             goals: [[0.0; 2]; 2],
         };
-        for o in obs[..4 * slots].chunks_exact(4) {
+        let stride = self.slot_len();
+        for o in obs[..stride * slots].chunks_exact(stride) {
             let color = if o[2] > 0.5 {
                 Color::Red
             } else if o[3] > 0.5 {
@@ -399,7 +405,7 @@ impl Task {
             scene.positions.push([f64::from(o[0]), f64::from(o[1])]);
             scene.colors.push(color);
         }
-        for (g, o) in obs[4 * slots..].chunks_exact(3).take(2).enumerate() {
+        for (g, o) in obs[stride * slots..].chunks_exact(3).take(2).enumerate() {
             scene.goals[g] = [f64::from(o[0]), f64::from(o[1])];
         }
         self.start(scene, ChaCha8Rng::seed_from_u64(seed));
@@ -749,9 +755,14 @@ impl Task {
         let radius = self.config().scene.goal_radius as f32;
         let mut low = Vec::with_capacity(self.obs_len());
         let mut high = Vec::with_capacity(self.obs_len());
+        let (span_x, span_y) = (bx[1] - bx[0], by[1] - by[0]);
         for _ in 0..self.slots() {
             low.extend([bx[0], by[0], 0.0, 0.0]);
             high.extend([bx[1], by[1], 1.0, 1.0]);
+            if self.config().task.state_layout == StateLayout::GoalRelative {
+                low.extend([-span_x, -span_y, 0.0, 0.0]);
+                high.extend([span_x, span_y, span_x.hypot(span_y), 1.0]);
+            }
         }
         for _ in 0..2 {
             low.extend([bx[0], by[0], 0.0]);
@@ -832,19 +843,29 @@ impl Task {
     }
 
     /// Writes the state observation into `out` (length [`Task::obs_len`]): per slot
-    /// (x, y, is_red, is_blue), zeros for empty slots; then per goal (x, y, radius).
-    /// Coordinates are clipped to [`Task::obs_bounds`] (only fallen objects reach them).
+    /// (x, y, is_red, is_blue), with the goal-relative layout followed by (dx, dy, distance,
+    /// is_sorted) to the object's own goal centre; zeros for empty slots; then per goal
+    /// (x, y, radius). Coordinates are clipped to [`Task::obs_bounds`] (only fallen objects
+    /// reach them), and the relative terms are computed from the clipped ones.
     pub fn write_obs(&self, out: &mut [f32]) {
         out.fill(0.0);
         let s = &self.state.scene;
         let [bx, by] = self.coordinate_bounds();
+        let stride = self.slot_len();
         for (i, (p, c)) in s.positions.iter().zip(&s.colors).enumerate() {
-            let o = &mut out[4 * i..4 * i + 4];
+            let o = &mut out[stride * i..stride * (i + 1)];
             o[0] = (p[0] as f32).clamp(bx[0], bx[1]);
             o[1] = (p[1] as f32).clamp(by[0], by[1]);
             o[2 + c.index()] = 1.0;
+            if stride > 4 {
+                let goal = s.goal_of(i);
+                o[4] = o[0] - goal[0] as f32;
+                o[5] = o[1] - goal[1] as f32;
+                o[6] = o[4].hypot(o[5]);
+                o[7] = f32::from(u8::from(self.is_sorted(i)));
+            }
         }
-        let base = 4 * self.slots();
+        let base = stride * self.slots();
         for (g, goal) in s.goals.iter().enumerate() {
             let o = &mut out[base + 3 * g..base + 3 * g + 3];
             o[0] = goal[0] as f32;
