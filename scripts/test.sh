@@ -8,6 +8,6 @@ python3 -m pip install --quiet ".[test]"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --release -p forearm-push-core
-ruff check python tests
-ruff format --check python tests
+ruff check python tests agents
+ruff format --check python tests agents
 python3 -m pytest -q

@@ -14,7 +14,7 @@ import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -22,8 +22,8 @@ from rich.console import Console
 from rich.table import Table
 from tqdm import tqdm
 
-from forearm_push.config import load_config
-from forearm_push.policies import NAMES, PlannerPolicy, make_policy
+from forearm_push.config import ConfigLike, load_config
+from forearm_push.policies import NAMES, make_policy
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
@@ -48,7 +48,7 @@ class Settings:
     lookahead_beam: int = 3
     workers: int = 0
     out: str = "results/experiment"
-    config: str | None = None
+    config: ConfigLike = None
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> Settings:
@@ -79,11 +79,13 @@ class Settings:
 
 @dataclass
 class Episode:
-    """One method on one scene."""
+    """One method on one scene; ``start_heuristic`` (sum of object-to-goal distances at the
+    start, m) identifies the scene."""
 
     method: str
     n: int
     scene: int
+    start_heuristic: float
     time: float
     success: bool
     picks: int
@@ -97,14 +99,25 @@ def scene_seed(settings: Settings, n: int, k: int) -> int:
     return settings.seed + 1000 * n + k
 
 
-def run_episode(policy: PlannerPolicy, method: str, n: int, k: int, settings: Settings) -> Episode:
+class Policy(Protocol):
+    """What an episode needs of a policy: SB3's ``predict``. Policies that set
+    ``uses_masks`` get ``action_masks=`` on every call, as MaskablePPO wants."""
+
+    def predict(self, observation: Any, **kwargs: Any) -> tuple[Any, Any]: ...
+
+
+def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings) -> Episode:
     """Run one episode of ``policy`` on scene (n, k)."""
     env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
     obs, info = env.reset(seed=scene_seed(settings, n, k))
+    table = env.unwrapped
+    h0 = float(np.linalg.norm(table.positions - table.goals[table.colors], axis=1).sum())
+    masks = getattr(policy, "uses_masks", False)
     picks = pushes = invalid = steps = 0
     done = False
     while not done:
-        action, _ = policy.predict(obs)
+        kwargs = {"action_masks": table.action_masks()} if masks else {}
+        action, _ = policy.predict(obs, **kwargs)
         obs, _, terminated, truncated, info = env.step(int(action))
         steps += 1
         if not info["action_valid"]:
@@ -116,7 +129,7 @@ def run_episode(policy: PlannerPolicy, method: str, n: int, k: int, settings: Se
         done = terminated or truncated
     env.close()
     return Episode(
-        method, n, k, float(info["elapsed"]), bool(info["is_success"]),
+        method, n, k, h0, float(info["elapsed"]), bool(info["is_success"]),
         picks, pushes, invalid, steps,
     )  # fmt: skip
 

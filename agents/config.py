@@ -1,0 +1,194 @@
+"""Training configs (``configs/train/*.toml``): read, checked key by key before anything
+trains, so a typo or a wrong type fails at once naming the key."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import os
+import tomllib
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from forearm_push import ConfigError
+from forearm_push.config import load_config
+
+ALGORITHMS = ("maskable_ppo", "ppo", "dqn")
+NETWORKS = ("mlp", "slot_attention")
+
+
+class TrainConfigError(ValueError):
+    """A training config key is unknown, missing or has a bad value."""
+
+
+@dataclass
+class Policy:
+    """``[policy]``: the network."""
+
+    network: str = "mlp"
+    net_arch: list[int] = field(default_factory=lambda: [128, 128])
+    embed_dim: int = 64
+    heads: int = 4
+    layers: int = 2
+
+
+@dataclass
+class Normalize:
+    """``[normalize]``: VecNormalize of observations and of rewards (by the running std of
+    the discounted return)."""
+
+    observations: bool = False
+    rewards: bool = True
+
+
+@dataclass
+class Eval:
+    """``[eval]``: periodic evaluation on held-out seeds, the same episodes every time."""
+
+    freq: int = 20_000
+    episodes: int = 40
+    n_envs: int = 4
+    seed: int = 1_000_000
+
+
+@dataclass
+class TrainConfig:
+    """A whole training run."""
+
+    algorithm: str = "maskable_ppo"
+    seed: int = 0
+    n_envs: int = 8
+    threads: int = 0
+    torch_threads: int = 1
+    total_timesteps: int = 100_000
+    checkpoint_freq: int = 50_000
+    out: str = "results/train/run"
+    tensorboard: bool = True
+    env: dict[str, Any] = field(default_factory=dict)
+    policy: Policy = field(default_factory=Policy)
+    normalize: Normalize = field(default_factory=Normalize)
+    eval: Eval = field(default_factory=Eval)
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str], **overrides: Any) -> TrainConfig:
+        """Read ``path``; ``overrides`` replace top-level keys (e.g. ``total_timesteps``)."""
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"training config {os.fspath(path)!r} does not exist")
+        with open(path, "rb") as f:
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as e:
+                raise TrainConfigError(f"{os.fspath(path)}: {e}") from e
+        data.update(overrides)
+        return cls.from_dict(data)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Build and validate; raises :class:`TrainConfigError` naming the first bad key."""
+        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval}
+        values = _fields(cls, {k: v for k, v in data.items() if k not in sections}, "")
+        for name, section in sections.items():
+            raw = data.get(name, {})
+            if not isinstance(raw, dict):
+                raise TrainConfigError(f"{name}: must be a table, got {raw!r}")
+            values[name] = section(**_fields(section, raw, f"{name}."))
+        config = cls(**values)
+        config.validate()
+        return config
+
+    def to_json(self) -> str:
+        """The config as JSON, which :meth:`from_dict` reads back."""
+        return json.dumps(asdict(self), indent=2)
+
+    def validate(self) -> None:
+        """Check values and their combinations, and the env overrides and hyper-parameters
+        against what they feed."""
+        if self.algorithm not in ALGORITHMS:
+            raise TrainConfigError(f"algorithm: {self.algorithm!r} is not one of {ALGORITHMS}")
+        positive = {
+            "n_envs": self.n_envs, "total_timesteps": self.total_timesteps,
+            "torch_threads": self.torch_threads, "checkpoint_freq": self.checkpoint_freq,
+            "eval.freq": self.eval.freq, "eval.episodes": self.eval.episodes,
+            "eval.n_envs": self.eval.n_envs, "policy.embed_dim": self.policy.embed_dim,
+            "policy.heads": self.policy.heads, "policy.layers": self.policy.layers,
+        }  # fmt: skip
+        for key, value in positive.items():
+            if value < 1:
+                raise TrainConfigError(f"{key}: must be at least 1, got {value}")
+        if self.threads < 0:
+            raise TrainConfigError(f"threads: must be >= 0 (0 = one per core), got {self.threads}")
+        if self.policy.network not in NETWORKS:
+            raise TrainConfigError(
+                f"policy.network: {self.policy.network!r} is not one of {NETWORKS}"
+            )
+        if self.policy.network == "slot_attention":
+            if self.algorithm != "maskable_ppo":
+                raise TrainConfigError(
+                    f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo', "
+                    f"not {self.algorithm!r}"
+                )
+            if self.policy.embed_dim % self.policy.heads:
+                raise TrainConfigError(
+                    f"policy.heads: {self.policy.heads} does not divide embed_dim "
+                    f"{self.policy.embed_dim}"
+                )
+        if not self.policy.net_arch or any(
+            not isinstance(w, int) or w < 1 for w in self.policy.net_arch
+        ):
+            raise TrainConfigError(
+                f"policy.net_arch: need a list of positive widths, got {self.policy.net_arch}"
+            )
+        try:
+            load_config(self.env)
+        except ConfigError as e:
+            raise TrainConfigError(f"env: {e}") from e
+        self._check_hyperparameters()
+
+    def _check_hyperparameters(self) -> None:
+        from agents.train import algorithm_class
+
+        params = inspect.signature(algorithm_class(self.algorithm).__init__).parameters
+        reserved = {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
+                    "verbose", "device", "_init_setup_model"}  # fmt: skip
+        for key, value in self.hyperparameters.items():
+            if key not in params or key in reserved:
+                allowed = sorted(set(params) - reserved)
+                raise TrainConfigError(
+                    f"hyperparameters.{key}: not a {self.algorithm} hyper-parameter "
+                    f"(one of {allowed})"
+                )
+            default = params[key].default
+            if _kind(default) is not None and _kind(value) != _kind(default):
+                raise TrainConfigError(
+                    f"hyperparameters.{key}: expected a {_kind(default)}, got {value!r}"
+                )
+
+
+def _kind(value: Any) -> str | None:
+    """The TOML kind a default asks for (ints are fine where floats are)."""
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, int | float):
+        return "number"
+    return None
+
+
+def _fields(cls: type, data: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """The entries of ``data`` that are fields of ``cls``, type-checked against its
+    defaults."""
+    defaults = cls()
+    known = set(cls.__dataclass_fields__)
+    out = {}
+    for key, value in data.items():
+        if key not in known:
+            raise TrainConfigError(f"{prefix}{key}: unknown key (one of {sorted(known)})")
+        expected = getattr(defaults, key)
+        if isinstance(expected, bool) != isinstance(value, bool) or not isinstance(
+            value, type(expected) if not isinstance(expected, float) else int | float
+        ):
+            raise TrainConfigError(
+                f"{prefix}{key}: expected {type(expected).__name__}, got {value!r}"
+            )
+        out[key] = value
+    return out
