@@ -1,7 +1,7 @@
 """Train an agent over the high-level actions from a ``configs/train/*.toml`` file.
 
-    python -m agents.train configs/train/maskable_ppo.toml [--total-timesteps N]
-        [--resume results/train/maskable_ppo/checkpoints/model_100000_steps.zip]
+    python -m agents.train configs/train/maskable_ppo.toml [--total-timesteps N] [--seed S]
+        [--out DIR] [--resume results/train/maskable_ppo/checkpoints/model_100000_steps.zip]
 
 MaskablePPO trains on the Rust batch (``forearm_push.sb3.SortVecEnv``) with the action masks;
 PPO and DQN train on the same batch without them, so a masked action is executed as invalid
@@ -154,14 +154,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("config", help="a configs/train/*.toml file")
     parser.add_argument("--total-timesteps", type=int, help="override total_timesteps")
     parser.add_argument("--out", help="override out")
+    parser.add_argument("--seed", type=int, help="override seed")
     parser.add_argument("--resume", help="a checkpoint .zip to continue from")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    overrides: dict[str, Any] = {}
-    if args.total_timesteps is not None:
-        overrides["total_timesteps"] = args.total_timesteps
-    if args.out is not None:
-        overrides["out"] = args.out
+    overrides = {
+        key: value
+        for key, value in (("total_timesteps", args.total_timesteps), ("out", args.out),
+                           ("seed", args.seed))
+        if value is not None
+    }  # fmt: skip
     config = TrainConfig.from_toml(args.config, **overrides)
     train(config, args.resume, progress=not args.no_progress)
     print(f"saved {Path(config.out) / MODEL}")
