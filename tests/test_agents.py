@@ -169,3 +169,16 @@ def test_training_benchmark_measures_both_vector_envs() -> None:
         numbers = measure(config, kind, 256)
         assert numbers["steps_per_s"] > 0
         assert 0 < numbers["env_share"] < 1
+
+
+def test_training_is_reproducible_whatever_the_thread_count(tmp_path: Path) -> None:
+    weights = []
+    for threads in (1, 2):
+        config = smoke_config(
+            "maskable_ppo", tmp_path / str(threads), threads=threads, total_timesteps=1000,
+            tensorboard=False,
+        )  # fmt: skip
+        weights.append(train(config, progress=False).policy.state_dict())
+    assert weights[0].keys() == weights[1].keys()
+    for key, value in weights[0].items():
+        torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0, msg=key)
