@@ -5,7 +5,8 @@ training time spent in the environment.
 
 Both runs train the config's algorithm and policy for the same number of steps with the same
 seed; the environment's time is what its ``reset``, ``step`` and ``action_masks`` calls take,
-measured by a wrapper around the vector env (the batch's parallel work happens inside them).
+measured by a wrapper around the vector env (the batch's parallel work happens inside them),
+under the monitor and normaliser of training.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ import numpy as np
 import torch
 from rich.console import Console
 from rich.table import Table
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from agents.config import TrainConfig
-from agents.train import algorithm_class, policy_spec
+from agents.train import algorithm_class, hyperparameters, policy_spec, wrap
 from forearm_push.config import load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.sb3 import SortVecEnv
@@ -67,19 +68,19 @@ def vector_env(config: TrainConfig, kind: str) -> VecEnv:
 def measure(config: TrainConfig, kind: str, steps: int) -> dict[str, float]:
     """Train ``steps`` steps on the ``kind`` env; steps/s and the env's share of the time."""
     torch.set_num_threads(config.torch_threads)
-    env = EnvTimer(VecMonitor(vector_env(config, kind)))
-    env.seed(config.seed)
+    timer = EnvTimer(vector_env(config, kind))
+    env = wrap(config, timer, config.seed)
     policy, policy_kwargs = policy_spec(config)
     model = algorithm_class(config.algorithm)(
         policy, env, seed=config.seed, policy_kwargs=policy_kwargs, device="cpu",
-        **config.hyperparameters,
+        **hyperparameters(config),
     )  # fmt: skip
     start = time.perf_counter()
     model.learn(steps)
     total = time.perf_counter() - start
     return {
         "steps_per_s": model.num_timesteps / total,
-        "env_share": env.seconds / total,
+        "env_share": timer.seconds / total,
         "seconds": total,
     }
 

@@ -7,6 +7,8 @@ import inspect
 import json
 import os
 import tomllib
+import types
+import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -116,6 +118,9 @@ class TrainConfig:
         for key, value in positive.items():
             if value < 1:
                 raise TrainConfigError(f"{key}: must be at least 1, got {value}")
+        for key, value in (("seed", self.seed), ("eval.seed", self.eval.seed)):
+            if value < 0:
+                raise TrainConfigError(f"{key}: must be >= 0, got {value}")
         if self.threads < 0:
             raise TrainConfigError(f"threads: must be >= 0 (0 = one per core), got {self.threads}")
         if self.policy.network not in NETWORKS:
@@ -128,13 +133,18 @@ class TrainConfig:
                     f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo', "
                     f"not {self.algorithm!r}"
                 )
+            if self.normalize.observations:
+                raise TrainConfigError(
+                    "normalize.observations: the slot-attention policy reads the raw colour "
+                    "flags and goals; set it to false"
+                )
             if self.policy.embed_dim % self.policy.heads:
                 raise TrainConfigError(
                     f"policy.heads: {self.policy.heads} does not divide embed_dim "
                     f"{self.policy.embed_dim}"
                 )
         if not self.policy.net_arch or any(
-            not isinstance(w, int) or w < 1 for w in self.policy.net_arch
+            isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in self.policy.net_arch
         ):
             raise TrainConfigError(
                 f"policy.net_arch: need a list of positive widths, got {self.policy.net_arch}"
@@ -158,20 +168,33 @@ class TrainConfig:
                     f"hyperparameters.{key}: not a {self.algorithm} hyper-parameter "
                     f"(one of {allowed})"
                 )
-            default = params[key].default
-            if _kind(default) is not None and _kind(value) != _kind(default):
-                raise TrainConfigError(
-                    f"hyperparameters.{key}: expected a {_kind(default)}, got {value!r}"
-                )
+            accepted = _kinds(params[key].annotation)
+            if _kind(value) not in accepted and not (
+                _kind(value) == "integer" and "float" in accepted
+            ):
+                wanted = " or ".join(sorted(accepted)) or "nothing a TOML file can hold"
+                raise TrainConfigError(f"hyperparameters.{key}: expected {wanted}, got {value!r}")
+
+
+TOML_KINDS = {bool: "boolean", int: "integer", float: "float", str: "string",
+              list: "array", tuple: "array", dict: "table"}  # fmt: skip
 
 
 def _kind(value: Any) -> str | None:
-    """The TOML kind a default asks for (ints are fine where floats are)."""
-    if isinstance(value, bool):
-        return "boolean"
-    if isinstance(value, int | float):
-        return "number"
-    return None
+    """The TOML kind of a value."""
+    return TOML_KINDS.get(type(value))
+
+
+def _kinds(annotation: Any) -> set[str]:
+    """The TOML kinds a parameter annotation admits (schedules, classes and None cannot come
+    from a file)."""
+    members = typing.get_args(annotation) if typing.get_origin(annotation) in (
+        typing.Union, types.UnionType) else (annotation,)  # fmt: skip
+    return {
+        TOML_KINDS[typing.get_origin(m) or m]
+        for m in members
+        if (typing.get_origin(m) or m) in TOML_KINDS
+    }
 
 
 def _fields(cls: type, data: dict[str, Any], prefix: str) -> dict[str, Any]:

@@ -101,7 +101,7 @@ class SlotPolicy(MaskableActorCriticPolicy):
         self, *args: Any, slots: int, embed_dim: int = 64, heads: int = 4, layers: int = 2,
         **kwargs: Any,
     ) -> None:  # fmt: skip
-        self.slots, self.embed_dim = slots, embed_dim
+        self.slots, self.embed_dim, self.heads, self.layers = slots, embed_dim, heads, layers
         kwargs.update(
             features_extractor_class=SlotEncoder,
             features_extractor_kwargs={
@@ -110,6 +110,15 @@ class SlotPolicy(MaskableActorCriticPolicy):
             net_arch={"pi": [], "vf": []},
         )  # fmt: skip
         super().__init__(*args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        # What SlotPolicy.load needs: its own arguments, not the ones it derives from them.
+        data = super()._get_constructor_parameters()
+        for derived in ("net_arch", "features_extractor_class", "features_extractor_kwargs"):
+            data.pop(derived, None)
+        data.update(slots=self.slots, embed_dim=self.embed_dim, heads=self.heads,
+                    layers=self.layers)  # fmt: skip
+        return data
 
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)

@@ -4,11 +4,11 @@ training measure how a design generalises over object counts.
 
     python -m agents.study [--seeds 0 1 2] [--scenes 20] [--out results/study]
 
-Runs train two at a time (one core each); a run whose ``model.zip`` exists is reused. The
-evaluation (``<out>/eval``) is ``agents.evaluate``'s; the summary (``<out>/summary.json``)
-gives per design (and for the greedy planner) the reduction against pick&place averaged
-over the trained counts and over the others, as the mean and range over seeds, and the
-success rate.
+Runs train two at a time (one core each); a finished run of the same config is reused.
+The evaluation (``<out>/eval``, on ``agents.evaluate``'s held-out seed) is that command's.
+The summary (``<out>/summary.json``) gives, per design and for the greedy planner, the
+reduction against pick&place averaged over the trained counts and over the others (mean
+and range over seeds), and the success rate.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.config import TrainConfig
-from agents.evaluate import evaluate
-from agents.train import MODEL, train
+from agents.evaluate import SEED, evaluate
+from agents.train import CONFIG, MODEL, train
 from forearm_push import experiment
 
 STUDY = Path(__file__).parent.parent / "configs" / "train" / "study"
@@ -33,7 +33,9 @@ DESIGNS = ("flat_mlp", "relative_mlp", "slot_attention")
 
 
 def _train(config: TrainConfig) -> str:
-    if not (Path(config.out) / MODEL).is_file():
+    out = Path(config.out)
+    done = (out / MODEL).is_file() and (out / CONFIG).is_file()
+    if not done or (out / CONFIG).read_text() != config.to_json():
         train(config, progress=False)
     return config.out
 
@@ -83,9 +85,11 @@ def main(argv: list[str] | None = None) -> None:
     with ProcessPoolExecutor(max_workers=2) as pool:
         dirs = dict(zip(configs, pool.map(_train, configs.values()), strict=True))
     low, high = configs[(DESIGNS[0], args.seeds[0])].env["n_objects"]
+    if args.n_max <= high:
+        parser.error(f"--n-max must exceed the trained counts {low}..{high}")
     settings = experiment.Settings(
-        n_min=low, n_max=args.n_max, scenes=args.scenes, methods=["pick_place", "greedy"],
-        out=str(out / "eval"),
+        n_min=low, n_max=args.n_max, scenes=args.scenes, seed=SEED,
+        methods=["pick_place", "greedy"], out=str(out / "eval"),
     )  # fmt: skip
     paths = evaluate(list(dirs.values()), settings)
     rows = json.loads(paths["json"].read_text())["rows"]

@@ -40,8 +40,15 @@ def algorithm_class(name: str) -> type[BaseAlgorithm]:
 
 
 def make_env(config: TrainConfig, n_envs: int, seed: int, training: bool = True) -> VecEnv:
-    """The batch env of ``config``, monitored, seeded, and normalised as configured."""
-    env: VecEnv = VecMonitor(SortVecEnv(n_envs, load_config(config.env), threads=config.threads))
+    """The batch env of ``config``, wrapped as in training (see :func:`wrap`)."""
+    return wrap(config, SortVecEnv(n_envs, load_config(config.env), threads=config.threads),
+                seed, training)  # fmt: skip
+
+
+def wrap(config: TrainConfig, venv: VecEnv, seed: int, training: bool = True) -> VecEnv:
+    """``venv`` monitored, seeded, and normalised as configured (the rewards only while
+    training)."""
+    env: VecEnv = VecMonitor(venv)
     env.seed(seed)
     if config.normalize.observations or config.normalize.rewards:
         gamma = config.hyperparameters.get("gamma", 0.99)
@@ -87,25 +94,38 @@ def build(config: TrainConfig, resume: str | Path | None = None) -> tuple[BaseAl
         if not resume.is_file():
             raise FileNotFoundError(f"checkpoint {str(resume)!r} does not exist")
         if isinstance(env, VecNormalize):
-            env = VecNormalize.load(str(_normalizer_of(resume)), env.venv)
-        return cls.load(resume, env=env, tensorboard_log=tb, device="cpu"), env
+            env = VecNormalize.load(str(_saved_beside(resume, "vecnormalize")), env.venv)
+        model = cls.load(resume, env=env, tensorboard_log=tb, device="cpu")
+        if isinstance(model, DQN):
+            model.load_replay_buffer(_saved_beside(resume, "replay_buffer"))
+        # Loading re-seeds the env with the run's seed; move on to episodes not yet seen.
+        env.seed(config.seed + model.num_timesteps)
+        return model, env
     policy, policy_kwargs = policy_spec(config)
     model = cls(
         policy, env, seed=config.seed, tensorboard_log=tb, policy_kwargs=policy_kwargs,
-        device="cpu", **config.hyperparameters,
+        device="cpu", **hyperparameters(config),
     )  # fmt: skip
     return model, env
 
 
-def _normalizer_of(checkpoint: Path) -> Path:
-    """The normaliser saved with a checkpoint: ``vecnormalize.pkl`` beside a final model,
-    ``<prefix>_vecnormalize_<k>_steps.pkl`` beside a periodic one."""
+def hyperparameters(config: TrainConfig) -> dict[str, Any]:
+    """The config's hyper-parameters as SB3 takes them (TOML arrays become tuples)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in config.hyperparameters.items()}
+
+
+def _saved_beside(checkpoint: Path, kind: str) -> Path:
+    """What CheckpointCallback saves with a checkpoint (``kind`` "vecnormalize" or
+    "replay_buffer"): ``model_<kind>_<k>_steps.pkl`` beside ``model_<k>_steps.zip``, or
+    ``vecnormalize.pkl`` beside a final ``model.zip``."""
     steps = checkpoint.stem.removeprefix("model_")
-    for candidate in (checkpoint.with_name(f"model_vecnormalize_{steps}.pkl"),
-                      checkpoint.with_name(NORMALIZER)):  # fmt: skip
+    candidates = [checkpoint.with_name(f"model_{kind}_{steps}.pkl")]
+    if kind == "vecnormalize":
+        candidates.append(checkpoint.with_name(NORMALIZER))
+    for candidate in candidates:
         if candidate.is_file():
             return candidate
-    raise FileNotFoundError(f"no normaliser saved beside checkpoint {str(checkpoint)!r}")
+    raise FileNotFoundError(f"no {kind} saved beside checkpoint {str(checkpoint)!r}")
 
 
 def callbacks(config: TrainConfig) -> CallbackList:
@@ -123,6 +143,7 @@ def callbacks(config: TrainConfig) -> CallbackList:
     checkpoints = CheckpointCallback(
         max(1, config.checkpoint_freq // config.n_envs), str(out / "checkpoints"),
         name_prefix="model", save_vecnormalize=True,
+        save_replay_buffer=config.algorithm == "dqn",
     )  # fmt: skip
     return CallbackList([checkpoints, evaluation])
 
@@ -135,6 +156,8 @@ def train(
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     model, env = build(config, resume)
+    # Written first, so that the checkpoints of an interrupted run can be evaluated.
+    (out / CONFIG).write_text(config.to_json())
     remaining = config.total_timesteps - (model.num_timesteps if resume else 0)
     model.learn(
         max(remaining, 0), callback=callbacks(config), progress_bar=progress,
@@ -143,7 +166,6 @@ def train(
     model.save(out / MODEL)
     if isinstance(env, VecNormalize):
         env.save(str(out / NORMALIZER))
-    (out / CONFIG).write_text(config.to_json())
     return model
 
 

@@ -54,7 +54,8 @@ def test_each_algorithm_trains_saves_reloads_and_evaluates(algorithm: str, tmp_p
     env.seed(7)
     obs = env.reset()
     masks = env.action_masks()
-    normalised = agent.normalizer.normalize_obs(obs) if agent.normalizer else obs
+    trained = model.get_vec_normalize_env()
+    normalised = trained.normalize_obs(obs) if trained else obs
     kwargs = {"action_masks": masks} if algorithm == "maskable_ppo" else {}
     before, _ = model.predict(normalised, deterministic=True, **kwargs)
     after, _ = agent.predict(obs, action_masks=masks)
@@ -77,21 +78,24 @@ def test_each_algorithm_trains_saves_reloads_and_evaluates(algorithm: str, tmp_p
     assert all(len(h) == 1 for h in scenes.values()), "every method sees the same scenes"
 
 
-def test_training_resumes_from_a_checkpoint(tmp_path: Path) -> None:
-    first = smoke_config("maskable_ppo", tmp_path / "run", tensorboard=False)
+@pytest.mark.parametrize("algorithm", ["maskable_ppo", "dqn"])
+def test_training_resumes_from_a_checkpoint(algorithm: str, tmp_path: Path) -> None:
+    first = smoke_config(algorithm, tmp_path / "run", tensorboard=False)
     train(first, progress=False)
     checkpoint = sorted((tmp_path / "run" / "checkpoints").glob("model_*_steps.zip"))[0]
     steps = int(checkpoint.stem.split("_")[1])
-    resumed = smoke_config("maskable_ppo", tmp_path / "resumed", total_timesteps=3000)
+    resumed = smoke_config(algorithm, tmp_path / "resumed", total_timesteps=3000)
     model, _ = build(resumed, resume=checkpoint)
     assert model.num_timesteps == steps
+    if algorithm == "dqn":
+        assert model.replay_buffer.size() > 0, "the replay buffer comes back too"
     model = train(resumed, resume=checkpoint, progress=False)
     assert 3000 <= model.num_timesteps < 3000 + 2 * 64
     with pytest.raises(FileNotFoundError, match="nowhere.zip"):
         build(resumed, resume=tmp_path / "nowhere.zip")
 
 
-def test_slot_policy_is_equivariant_to_slot_order() -> None:
+def test_slot_policy_is_equivariant_to_slot_order(tmp_path: Path) -> None:
     config = smoke_config("maskable_ppo", Path("unused"))
     env = SortVecEnv(4, config.env)
     env.seed(3)
@@ -108,6 +112,10 @@ def test_slot_policy_is_equivariant_to_slot_order() -> None:
     both = torch.cat([perm_tensor := torch.as_tensor(perm), perm_tensor + 10])
     torch.testing.assert_close(moved, logits[:, both], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(moved_values, values, atol=1e-5, rtol=1e-5)
+    policy.save(path := Path(tmp_path) / "policy.pt")
+    torch.testing.assert_close(
+        SlotPolicy.load(path).get_distribution(torch.as_tensor(obs)).distribution.logits, logits
+    )
 
 
 BAD = [
@@ -123,6 +131,12 @@ BAD = [
     ({"hyperparameters": {"learning_rte": 1e-3}}, "hyperparameters.learning_rte"),
     ({"hyperparameters": {"n_steps": "64"}}, "hyperparameters.n_steps"),
     ({"hyperparameters": {"policy": "MlpPolicy"}}, "hyperparameters.policy"),
+    ({"hyperparameters": {"batch_size": 256.0}}, "hyperparameters.batch_size"),
+    ({"hyperparameters": {"target_kl": "0.1"}}, "hyperparameters.target_kl"),
+    ({"hyperparameters": {"rollout_buffer_class": "x"}}, "hyperparameters.rollout_buffer"),
+    ({"seed": -1}, "seed"),
+    ({"normalize": {"observations": True}}, "normalize.observations"),
+    ({"policy": {"network": "mlp", "net_arch": [True]}}, "policy.net_arch"),
 ]
 
 

@@ -1,8 +1,9 @@
 """The paper's experiment: task completion time of each method over object counts.
 
 Every method runs on the same scenes (scene k of count n comes from seed ``seed + 1000 n + k``),
-the episodes spread over worker processes. Output: a table on the terminal, ``results.csv``,
-``results.json`` and ``completion_time.png`` (in the style of the paper's Fig. 3).
+the episodes spread over worker processes. Output: a table on the terminal, ``episodes.csv``
+(one row per episode), ``results.csv``, ``results.json`` and ``completion_time.png`` (in the
+style of the paper's Fig. 3).
 """
 
 from __future__ import annotations

@@ -206,8 +206,9 @@ impl ObsMode {
 pub enum StateLayout {
     /// (x, y, is_red, is_blue): the paper's table as it is.
     Absolute,
-    /// The absolute four, then the offset to the object's own goal centre (dx, dy), its
-    /// length and a sorted flag: what a policy needs for any object, whatever its slot.
+    /// The absolute four, then the object's offset from its own goal centre (dx, dy =
+    /// object - goal), its length and a sorted flag: the same features for every object,
+    /// whatever its colour or slot.
     GoalRelative,
 }
 

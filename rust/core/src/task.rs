@@ -843,10 +843,11 @@ impl Task {
     }
 
     /// Writes the state observation into `out` (length [`Task::obs_len`]): per slot
-    /// (x, y, is_red, is_blue), with the goal-relative layout followed by (dx, dy, distance,
-    /// is_sorted) to the object's own goal centre; zeros for empty slots; then per goal
-    /// (x, y, radius). Coordinates are clipped to [`Task::obs_bounds`] (only fallen objects
-    /// reach them), and the relative terms are computed from the clipped ones.
+    /// (x, y, is_red, is_blue), with the goal-relative layout followed by the offset from
+    /// the object's own goal centre (dx, dy = object - goal), its length and is_sorted; zeros
+    /// for empty slots; then per goal (x, y, radius). Coordinates are clipped to
+    /// [`Task::obs_bounds`] (only fallen objects reach them) and the offset is taken from
+    /// the clipped ones; is_sorted from the true position.
     pub fn write_obs(&self, out: &mut [f32]) {
         out.fill(0.0);
         let s = &self.state.scene;
