@@ -61,7 +61,8 @@ pub enum BatchError {
 pub struct Buffers {
     /// Observations, `n_envs x obs_len`.
     pub obs: Vec<f32>,
-    /// Action masks, `n_envs x n_actions`.
+    /// Action masks, `n_envs x n_actions`, as of the last [`Batch::masks`] call: masks cost
+    /// a plan per action, so they are computed only when asked for.
     pub masks: Vec<bool>,
     /// Rewards.
     pub rewards: Vec<f64>,
@@ -113,12 +114,13 @@ pub struct Batch {
     pool: rayon::ThreadPool,
     autoreset: Autoreset,
     buffers: Buffers,
+    /// The masks buffer is behind the envs' state.
+    masks_stale: bool,
 }
 
 /// One env's slice of every buffer.
 struct Row<'a> {
     obs: &'a mut [f32],
-    masks: &'a mut [bool],
     final_obs: &'a mut [f32],
     painter: Option<&'a mut Painter>,
 }
@@ -185,6 +187,7 @@ impl Batch {
             pool,
             autoreset,
             buffers,
+            masks_stale: true,
         })
     }
 
@@ -248,27 +251,25 @@ impl Batch {
     }
 
     /// Resets every env: `seeds[i]` restarts env i's seed stream (`None` continues it).
-    /// Writes observations and masks.
+    /// Writes the observations.
     pub fn reset(&mut self, seeds: &[Option<u64>]) -> Result<(), BatchError> {
         self.check_len("seeds", seeds.len())?;
         let obs_len = self.tasks[0].obs_len();
-        let n_actions = self.tasks[0].n_actions();
         let b = &mut self.buffers;
         let tasks = &mut self.tasks;
         let painters = &mut self.painters;
+        self.masks_stale = true;
         self.pool.install(|| {
             tasks
                 .par_iter_mut()
                 .zip(painters.par_iter_mut())
                 .zip(b.obs.par_chunks_mut(obs_len))
-                .zip(b.masks.par_chunks_mut(n_actions))
                 .zip(seeds.par_iter())
                 .enumerate()
-                .try_for_each(|(index, ((((task, painter), obs), masks), &seed))| {
+                .try_for_each(|(index, (((task, painter), obs), &seed))| {
                     task.reset(seed)
                         .map_err(|error| BatchError::Env { index, error })?;
                     task.write_obs(obs);
-                    task.write_masks(masks);
                     if let Some(p) = painter {
                         task.draw(&mut p.renderer, &mut p.pixels);
                     }
@@ -280,9 +281,36 @@ impl Batch {
         Ok(())
     }
 
+    /// Action masks of every env, `n_envs x n_actions`, computed in parallel if anything
+    /// changed since the last call. An env that NextStep will reset on its next step has
+    /// every action valid: the action is ignored, and an all-false mask breaks samplers.
+    pub fn masks(&mut self) -> &[bool] {
+        if self.masks_stale {
+            let n_actions = self.tasks[0].n_actions();
+            let ignored = self.autoreset == Autoreset::NextStep;
+            let (tasks, done) = (&mut self.tasks, &self.done);
+            let masks = &mut self.buffers.masks;
+            self.pool.install(|| {
+                tasks
+                    .par_iter_mut()
+                    .zip(done.par_iter())
+                    .zip(masks.par_chunks_mut(n_actions))
+                    .for_each(|((task, &done), out)| {
+                        if done && ignored {
+                            out.fill(true);
+                        } else {
+                            task.write_masks(out);
+                        }
+                    });
+            });
+            self.masks_stale = false;
+        }
+        &self.buffers.masks
+    }
+
     /// Steps every env with its action, autoresetting finished ones as configured.
-    /// Writes every buffer. On an error (an out-of-range action, or a masked one under
-    /// `invalid_action = "raise"`) no env has stepped.
+    /// Writes every buffer but the masks. On an error (an out-of-range action, or a masked
+    /// one under `invalid_action = "raise"`) no env has stepped.
     pub fn step(&mut self, actions: &[i64]) -> Result<(), BatchError> {
         self.check_len("actions", actions.len())?;
         // Check every action first, so a bad one leaves every env as it was.
@@ -295,18 +323,16 @@ impl Batch {
             checked.map_err(|error| BatchError::Env { index, error })?;
         }
         let obs_len = self.tasks[0].obs_len();
-        let n_actions = self.tasks[0].n_actions();
         let autoreset = self.autoreset;
+        self.masks_stale = true;
         let b = &mut self.buffers;
         let rows = b
             .obs
             .chunks_mut(obs_len)
-            .zip(b.masks.chunks_mut(n_actions))
             .zip(b.final_obs.chunks_mut(obs_len))
             .zip(self.painters.iter_mut())
-            .map(|(((obs, masks), final_obs), painter)| Row {
+            .map(|((obs, final_obs), painter)| Row {
                 obs,
-                masks,
                 final_obs,
                 painter: painter.as_mut(),
             })
@@ -371,7 +397,6 @@ fn step_one(
         task.reset(None)?;
         *done = false;
         task.write_obs(row.obs);
-        task.write_masks(row.masks);
         if let Some(p) = row.painter {
             task.draw(&mut p.renderer, &mut p.pixels);
         }
@@ -429,12 +454,6 @@ fn step_one(
     task.write_obs(row.obs);
     if let Some(p) = painter {
         task.draw(&mut p.renderer, &mut p.pixels);
-    }
-    if *done {
-        // The next action is ignored: any is fine, and an all-false mask breaks samplers.
-        row.masks.fill(true);
-    } else {
-        task.write_masks(row.masks);
     }
     Ok(out)
 }

@@ -104,9 +104,14 @@ impl PyBatch {
         rows(py, &self.batch.buffers().final_obs, self.batch.len())
     }
 
-    /// Action masks of the last call, (n, 2 N) bool.
-    fn action_masks<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
-        rows(py, &self.batch.buffers().masks, self.batch.len())
+    /// Action masks of the current states, (n, 2 N) bool (computed on first request).
+    fn action_masks<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        let n = self.batch.len();
+        let batch = &mut self.batch;
+        py.detach(|| {
+            batch.masks();
+        });
+        rows(py, &self.batch.buffers().masks, n)
     }
 
     /// Rewards, terminated and truncated flags of the last step.
