@@ -196,3 +196,19 @@ def test_training_is_reproducible_whatever_the_thread_count(tmp_path: Path) -> N
     assert weights[0].keys() == weights[1].keys()
     for key, value in weights[0].items():
         torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0, msg=key)
+
+
+def test_the_shipped_agent_loads_and_beats_pick_and_place() -> None:
+    agent = AgentPolicy(Path(__file__).parent.parent / "agents" / "trained" / "maskable_ppo")
+    settings = experiment.Settings(seed=5_000_000, config=agent.config.env)
+    baseline = experiment.make_policy("pick_place", agent.config.env)
+    episodes = [
+        experiment.run_episode(policy, name, n, k, settings)
+        for name, policy in (("pick_place", baseline), ("agent", agent))
+        for n in (3, 6, 10)
+        for k in range(3)
+    ]
+    rows = experiment.summarise(episodes, ["pick_place", "agent"])
+    mine = [r for r in rows if r["method"] == "agent"]
+    assert all(r["success_rate"] == 1.0 and r["invalid_mean"] == 0 for r in mine)
+    assert all(r["reduction_vs_pick_place"] > 0.1 for r in mine), mine
