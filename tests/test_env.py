@@ -39,6 +39,8 @@ def test_spaces_follow_the_slots(env: ForearmPushSortEnv) -> None:
     assert np.all(obs[40:].reshape(2, 3)[:, 2] == np.float32(0.15))
     colors = obs[: 4 * n].reshape(n, 4)[:, 2:]
     np.testing.assert_array_equal(colors.argmax(axis=1), env.colors)
+    to_goal = np.linalg.norm(env.positions - env.goals[env.colors], axis=1)
+    assert env.heuristic == pytest.approx(to_goal.sum(), rel=1e-12)
 
 
 def test_goal_relative_layout_adds_offsets_to_the_own_goal() -> None:

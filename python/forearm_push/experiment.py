@@ -112,7 +112,7 @@ def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings)
     env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
     obs, info = env.reset(seed=scene_seed(settings, n, k))
     table = env.unwrapped
-    h0 = float(np.linalg.norm(table.positions - table.goals[table.colors], axis=1).sum())
+    h0 = table.heuristic
     masks = getattr(policy, "uses_masks", False)
     picks = pushes = invalid = steps = 0
     done = False

@@ -285,6 +285,11 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         return self._core.goals
 
     @property
+    def heuristic(self) -> float:
+        """Sum of each object's distance to its own goal centre, m (what greedy minimises)."""
+        return self._core.heuristic
+
+    @property
     def goal_radius(self) -> float:
         """Radius of both goal regions, m."""
         return self._goal_radius

@@ -279,6 +279,12 @@ impl PySortCore {
         conv::points_array(py, &self.task.scene().goals)
     }
 
+    /// Sum of object-to-own-goal-centre distances (m), the greedy planner's score.
+    #[getter]
+    fn heuristic(&self) -> f64 {
+        self.task.heuristic()
+    }
+
     /// Observation / action slots N.
     #[getter]
     fn slots(&self) -> usize {
