@@ -23,8 +23,9 @@ from rich.console import Console
 from rich.table import Table
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
+from agents.algorithms import algorithm_class
 from agents.config import TrainConfig
-from agents.train import algorithm_class, hyperparameters, policy_spec, wrap
+from agents.train import hyperparameters, policy_spec, wrap
 from forearm_push.config import load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.sb3 import SortVecEnv

@@ -12,6 +12,7 @@ import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from agents.algorithms import algorithm_class
 from forearm_push import ConfigError
 from forearm_push.config import load_config
 
@@ -156,8 +157,6 @@ class TrainConfig:
         self._check_hyperparameters()
 
     def _check_hyperparameters(self) -> None:
-        from agents.train import algorithm_class
-
         params = inspect.signature(algorithm_class(self.algorithm).__init__).parameters
         reserved = {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
                     "verbose", "device", "_init_setup_model"}  # fmt: skip

@@ -26,8 +26,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
+from agents.algorithms import algorithm_class
 from agents.config import TrainConfig
-from agents.train import CONFIG, MODEL, NORMALIZER, algorithm_class
+from agents.train import CONFIG, MODEL, NORMALIZER
 from forearm_push import experiment
 from forearm_push.config import config_dict, load_config
 from forearm_push.sb3 import SortVecEnv

@@ -17,13 +17,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
-from stable_baselines3 import DQN, PPO
+from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
+from agents.algorithms import algorithm_class
 from agents.config import TrainConfig
 from agents.networks import SlotPolicy
 from forearm_push.config import config_dict, load_config
@@ -32,11 +32,6 @@ from forearm_push.sb3 import SortVecEnv
 MODEL = "model.zip"
 NORMALIZER = "vecnormalize.pkl"
 CONFIG = "train.json"
-
-
-def algorithm_class(name: str) -> type[BaseAlgorithm]:
-    """The SB3 class of an algorithm name."""
-    return {"maskable_ppo": MaskablePPO, "ppo": PPO, "dqn": DQN}[name]
 
 
 def make_env(config: TrainConfig, n_envs: int, seed: int, training: bool = True) -> VecEnv:

@@ -1,0 +1,79 @@
+//! Frames of the task: the table as it stands, and an action's sweep animated.
+
+use super::{Action, Plan, Task};
+use crate::push::PushPlan;
+use crate::render::{Overlay, Renderer};
+use crate::scene::Scene;
+
+impl Task {
+    /// Draws the table, the arm at home and the last action into `out` (RGB bytes).
+    pub fn draw(&self, renderer: &mut Renderer, out: &mut Vec<u8>) {
+        let arm = self
+            .model
+            .timing
+            .robot()
+            .link_poses(&self.model.timing.home());
+        renderer.render_rgb(&self.state.scene, &arm, &self.state.last, out);
+    }
+
+    /// Frames of `action` for an animation, without changing the task: `frames` RGB images
+    /// of its sweep, pusher drawn where it is, the last one the executed outcome (a pick or
+    /// an invalid action gives that one image). Frame k shows the sweep cut at fraction
+    /// k / frames and settled: objects stop within millimetres once contact ends, so it
+    /// stands for the table mid-sweep.
+    pub fn animate(
+        &mut self,
+        action: Action,
+        frames: usize,
+        renderer: &mut Renderer,
+    ) -> Vec<Vec<u8>> {
+        let frames = frames.max(1);
+        let outcome = self.predict(action);
+        let arm = self
+            .model
+            .timing
+            .robot()
+            .link_poses(&self.model.timing.home());
+        let mut table = self.state.scene.clone();
+        let mut image = |table: &Scene, overlay: Overlay| {
+            let mut out = Vec::new();
+            renderer.render_rgb(table, &arm, &overlay, &mut out);
+            out
+        };
+        let Ok(Plan::Push { sweep, .. }) = outcome.plan else {
+            let overlay = match outcome.plan {
+                Ok(Plan::Pick { place, .. }) => Overlay::Pick {
+                    from: table.positions[action.object],
+                    to: place,
+                },
+                _ => Overlay::None,
+            };
+            table.positions = outcome.positions;
+            return vec![image(&table, overlay)];
+        };
+        let speed = self.model.config.timing.cartesian_speed;
+        let mut positions = Vec::new();
+        (1..=frames)
+            .map(|k| {
+                let cut = PushPlan {
+                    end: sweep.centre_at(k as f64 / frames as f64 * sweep.length()),
+                    ..sweep
+                };
+                if k == frames {
+                    positions.clone_from(&outcome.positions);
+                } else {
+                    self.sim
+                        .simulate(&self.state.scene.positions, &cut, speed, &mut positions);
+                }
+                table.positions.clone_from(&positions);
+                let overlay = Overlay::Push {
+                    start: sweep.start,
+                    end: sweep.end,
+                    dir: sweep.dir,
+                    pusher: Some(cut.end),
+                };
+                image(&table, overlay)
+            })
+            .collect()
+    }
+}

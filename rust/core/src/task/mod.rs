@@ -1,0 +1,470 @@
+//! The sorting task: state, the 2N high-level actions, their outcomes, masks and rewards.
+//!
+//! Action `a < N` is pick(a), `a >= N` is push(a - N), with N = `scene.max_objects`.
+//! Every action's plan (placement point, sweep, timing) is a pure function of the state:
+//! placements draw from a generator seeded by (episode seed, step, object), so computing a
+//! plan early (for a mask) or late (for a step) gives the same answer.
+
+mod animate;
+mod obs;
+mod plan;
+mod state;
+
+pub use plan::{Invalid, Plan};
+pub use state::TaskState;
+
+use crate::config::{Config, InvalidAction};
+use crate::physics::PushSim;
+use crate::render::Overlay;
+use crate::robot::timing::Timing;
+use crate::scene::{dist, on_table, Scene, SceneError};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// The two kinds of high-level action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionKind {
+    /// Grasp the object and place it in its goal region.
+    Pick,
+    /// Sweep the forearm through the object toward its goal.
+    Push,
+}
+
+/// A decoded action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Action {
+    /// Pick or push.
+    pub kind: ActionKind,
+    /// The object slot.
+    pub object: usize,
+}
+
+/// Why a task call failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    /// The action index is outside `0..2N`.
+    #[error("action {action} is outside the action space [0, {n_actions})")]
+    ActionOutOfRange {
+        /// The index given.
+        action: i64,
+        /// 2N.
+        n_actions: usize,
+    },
+    /// A masked action under `invalid_action = "raise"`.
+    #[error("invalid action {action}: {reason}")]
+    InvalidAction {
+        /// The index given.
+        action: usize,
+        /// Why it is masked.
+        reason: Invalid,
+    },
+    /// A snapshot from a task with another slot count.
+    #[error("the state comes from an env with {state} slots, this one has {task}")]
+    StateMismatch {
+        /// Slots of the snapshot's task.
+        state: usize,
+        /// Slots of this task.
+        task: usize,
+    },
+    /// The episode has ended: call reset.
+    #[error("the episode has ended: call reset() before step()")]
+    EpisodeOver,
+    /// A given scene is invalid.
+    #[error("invalid scene: {0}")]
+    Scene(#[from] SceneError),
+}
+
+/// What an action does to the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// The action.
+    pub action: Action,
+    /// Its plan, or why it is masked.
+    pub plan: Result<Plan, Invalid>,
+    /// Object centres afterwards (unchanged for an invalid action).
+    pub positions: Vec<[f64; 2]>,
+    /// Seconds the action costs: its duration, or the invalid-action penalty.
+    pub duration: f64,
+    /// Objects whose centre moved by more than 0.1 mm.
+    pub moved: Vec<usize>,
+}
+
+impl Outcome {
+    /// True when the action was executable.
+    pub fn valid(&self) -> bool {
+        self.plan.is_ok()
+    }
+}
+
+/// How the episode stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Still running.
+    Running,
+    /// Every object sorted.
+    Success,
+    /// An object left the table.
+    Fallen,
+    /// Objects remain unsorted but no action is valid.
+    Stuck,
+}
+
+/// The result of a step, as the environment reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    /// What the action did.
+    pub outcome: Outcome,
+    /// Reward: minus the duration, plus the optional terms.
+    pub reward: f64,
+    /// Episode status after the step.
+    pub status: Status,
+    /// The step limit was reached.
+    pub truncated: bool,
+}
+
+/// The static parts shared by every env of one config.
+#[derive(Debug)]
+pub struct Model {
+    /// The configuration.
+    pub config: Config,
+    /// The robot timing model.
+    pub timing: Timing,
+}
+
+/// One sorting environment.
+pub struct Task {
+    model: Arc<Model>,
+    sim: PushSim,
+    state: TaskState,
+}
+
+/// Sum of each object's distance to its goal centre (m): the paper's heuristic.
+pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
+    positions
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| dist(p, scene.goal_of(i)))
+        .sum()
+}
+
+/// Sampled tables tried before reset gives up on a config where no action is ever valid.
+const RESET_ATTEMPTS: usize = 100;
+
+impl Task {
+    /// A task with an empty table; call [`Task::reset`] before stepping.
+    pub fn new(model: Arc<Model>) -> Task {
+        let sim = PushSim::new(&model.config);
+        let state = TaskState {
+            scene: Scene {
+                positions: Vec::new(),
+                colors: Vec::new(),
+                goals: [[0.0; 2]; 2],
+            },
+            stream: ChaCha8Rng::seed_from_u64(0),
+            episode_seed: 0,
+            last: Overlay::None,
+            slots: model.config.scene.max_objects,
+            steps: 0,
+            elapsed: 0.0,
+            status: Status::Running,
+            plans: Vec::new(),
+        };
+        Task { model, sim, state }
+    }
+
+    /// The shared model.
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    fn config(&self) -> &Config {
+        &self.model.config
+    }
+
+    /// Slots N.
+    pub fn slots(&self) -> usize {
+        self.config().scene.max_objects
+    }
+
+    /// Actions 2N.
+    pub fn n_actions(&self) -> usize {
+        2 * self.slots()
+    }
+
+    /// The current table.
+    pub fn scene(&self) -> &Scene {
+        &self.state.scene
+    }
+
+    /// Steps taken this episode.
+    pub fn steps(&self) -> usize {
+        self.state.steps
+    }
+
+    /// Seconds spent this episode.
+    pub fn elapsed(&self) -> f64 {
+        self.state.elapsed
+    }
+
+    /// Episode status.
+    pub fn status(&self) -> Status {
+        self.state.status
+    }
+
+    /// Starts an episode: a random object count and scene, as configured. `Some(seed)`
+    /// restarts the task's seed stream; `None` draws the episode from where it stands, so
+    /// a run of resets is a pure function of the last seed given. A sampled table on which
+    /// no action is valid is drawn again.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<(), TaskError> {
+        let mut rng = self.episode_rng(seed);
+        for _ in 0..RESET_ATTEMPTS {
+            let [lo, hi] = self.config().scene.n_objects;
+            let n = rng.random_range(lo..=hi);
+            let scene = Scene::sample(&self.config().scene, n, &mut rng)?;
+            self.start(scene, rng);
+            if self.state.status == Status::Running {
+                return Ok(());
+            }
+            rng = self.episode_rng(None);
+        }
+        Err(SceneError::Unplayable.into())
+    }
+
+    /// Starts an episode from a given table; the seed stream (as in [`Task::reset`]) drives
+    /// the place points. A table that is invalid, already sorted, or on which no action is
+    /// valid is rejected and leaves the task as it was.
+    pub fn reset_to(&mut self, scene: Scene, seed: Option<u64>) -> Result<(), TaskError> {
+        scene.validate(&self.config().scene, self.config().robot.base_radius)?;
+        let before = self.state.clone();
+        let rng = self.episode_rng(seed);
+        self.start(scene, rng);
+        let rejected = match self.state.status {
+            Status::Running => return Ok(()),
+            Status::Success => SceneError::AlreadySorted,
+            Status::Fallen | Status::Stuck => SceneError::Unplayable,
+        };
+        self.state = before;
+        Err(rejected.into())
+    }
+
+    fn episode_rng(&mut self, seed: Option<u64>) -> ChaCha8Rng {
+        if let Some(seed) = seed {
+            self.state.stream = ChaCha8Rng::seed_from_u64(seed);
+        }
+        ChaCha8Rng::seed_from_u64(self.state.stream.random())
+    }
+
+    /// The heuristic of the current table (m).
+    pub fn heuristic(&self) -> f64 {
+        heuristic(&self.state.scene, &self.state.scene.positions)
+    }
+
+    fn start(&mut self, scene: Scene, mut rng: ChaCha8Rng) {
+        let episode_seed = rng.random();
+        let n = scene.len();
+        self.state = TaskState {
+            scene,
+            stream: self.state.stream.clone(),
+            episode_seed,
+            last: Overlay::None,
+            slots: self.slots(),
+            steps: 0,
+            elapsed: 0.0,
+            status: Status::Running,
+            plans: vec![None; 2 * n],
+        };
+        self.state.status = self.status_now();
+    }
+
+    /// True when object `i` is inside its goal region.
+    pub fn is_sorted(&self, i: usize) -> bool {
+        let s = &self.state.scene;
+        dist(s.positions[i], s.goal_of(i)) <= self.config().scene.goal_radius
+    }
+
+    /// Number of sorted objects.
+    pub fn sorted_count(&self) -> usize {
+        (0..self.state.scene.len())
+            .filter(|&i| self.is_sorted(i))
+            .count()
+    }
+
+    /// Decodes an action index.
+    pub fn decode(&self, action: i64) -> Result<Action, TaskError> {
+        let slots = self.slots();
+        let out = || TaskError::ActionOutOfRange {
+            action,
+            n_actions: 2 * slots,
+        };
+        let a = usize::try_from(action).map_err(|_| out())?;
+        match a {
+            a if a < slots => Ok(Action {
+                kind: ActionKind::Pick,
+                object: a,
+            }),
+            a if a < 2 * slots => Ok(Action {
+                kind: ActionKind::Push,
+                object: a - slots,
+            }),
+            _ => Err(out()),
+        }
+    }
+
+    /// Unsorted objects that neither a pick nor a push can move now.
+    pub fn stranded_count(&mut self) -> usize {
+        (0..self.state.scene.len())
+            .filter(|&i| {
+                !self.is_sorted(i)
+                    && [ActionKind::Pick, ActionKind::Push]
+                        .into_iter()
+                        .all(|kind| self.plan(Action { kind, object: i }).is_err())
+            })
+            .count()
+    }
+
+    /// The action mask: `true` where the action is valid now.
+    pub fn action_masks(&mut self) -> Vec<bool> {
+        let mut out = vec![false; self.n_actions()];
+        self.write_masks(&mut out);
+        out
+    }
+
+    /// Writes the action mask into `out` (length 2N).
+    pub fn write_masks(&mut self, out: &mut [bool]) {
+        let slots = self.slots();
+        out.fill(false);
+        if self.state.status != Status::Running {
+            return;
+        }
+        for i in 0..self.state.scene.len() {
+            for (kind, offset) in [(ActionKind::Pick, 0), (ActionKind::Push, slots)] {
+                out[i + offset] = self.plan(Action { kind, object: i }).is_ok();
+            }
+        }
+    }
+
+    /// What `action` would do, without changing the task (plans are cached).
+    pub fn predict(&mut self, action: Action) -> Outcome {
+        let plan = self.plan(action);
+        let before = &self.state.scene.positions;
+        let mut positions = before.clone();
+        match &plan {
+            Ok(Plan::Pick { place, .. }) => positions[action.object] = *place,
+            Ok(Plan::Push { sweep, .. }) => {
+                self.sim.simulate(
+                    before,
+                    sweep,
+                    self.model.config.timing.cartesian_speed,
+                    &mut positions,
+                );
+            }
+            Err(_) => {}
+        }
+        let moved = (0..positions.len())
+            .filter(|&j| dist(positions[j], before[j]) > 1e-4)
+            .collect();
+        let duration = match &plan {
+            Ok(p) => p.duration(),
+            Err(_) => self.config().task.invalid_action_penalty,
+        };
+        Outcome {
+            action,
+            plan,
+            positions,
+            duration,
+            moved,
+        }
+    }
+
+    /// Decodes `action` and checks that stepping it would not fail: in range, the episode
+    /// running, and valid unless masked actions are penalised.
+    pub fn check(&mut self, action: i64) -> Result<Action, TaskError> {
+        let decoded = self.decode(action)?;
+        if self.state.status != Status::Running {
+            return Err(TaskError::EpisodeOver);
+        }
+        if self.config().task.invalid_action == InvalidAction::Raise {
+            if let Err(reason) = self.plan(decoded) {
+                return Err(TaskError::InvalidAction {
+                    action: decoded.object
+                        + if decoded.kind == ActionKind::Push {
+                            self.slots()
+                        } else {
+                            0
+                        },
+                    reason,
+                });
+            }
+        }
+        Ok(decoded)
+    }
+
+    /// Executes the action with index `action`.
+    pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
+        let decoded = self.check(action)?;
+        let outcome = self.predict(decoded);
+        let model = Arc::clone(&self.model);
+        let task = &model.config.task;
+        let h_before = heuristic(&self.state.scene, &self.state.scene.positions);
+        let h_after = heuristic(&self.state.scene, &outcome.positions);
+        let mut reward = -outcome.duration + task.progress_weight * (h_before - h_after);
+        let changed = outcome.valid();
+        match &outcome.plan {
+            Ok(Plan::Pick { place, .. }) => {
+                self.state.last = Overlay::Pick {
+                    from: self.state.scene.positions[decoded.object],
+                    to: *place,
+                }
+            }
+            Ok(Plan::Push { sweep, .. }) => {
+                self.state.last = Overlay::Push {
+                    start: sweep.start,
+                    end: sweep.end,
+                    dir: sweep.dir,
+                    pusher: None,
+                }
+            }
+            Err(_) => {}
+        }
+        self.state.scene.positions.clone_from(&outcome.positions);
+        self.state.steps += 1;
+        self.state.elapsed += outcome.duration;
+        if changed {
+            self.state.plans.iter_mut().for_each(|p| *p = None);
+        }
+        self.state.status = self.status_now();
+        if self.state.status == Status::Success {
+            reward += task.success_bonus;
+        }
+        Ok(StepResult {
+            outcome,
+            reward,
+            status: self.state.status,
+            truncated: self.state.status == Status::Running && self.state.steps >= task.max_steps,
+        })
+    }
+
+    fn status_now(&mut self) -> Status {
+        let cfg = &self.model.config.scene;
+        let s = &self.state.scene;
+        if s.positions.iter().any(|&p| !on_table(cfg, p)) {
+            return Status::Fallen;
+        }
+        if self.sorted_count() == s.len() {
+            return Status::Success;
+        }
+        // plan() is only asked once the episode counts as running.
+        self.state.status = Status::Running;
+        let any_valid = (0..s.len()).any(|i| {
+            [ActionKind::Pick, ActionKind::Push]
+                .into_iter()
+                .any(|kind| self.plan(Action { kind, object: i }).is_ok())
+        });
+        if any_valid {
+            Status::Running
+        } else {
+            Status::Stuck
+        }
+    }
+}

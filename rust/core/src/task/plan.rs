@@ -1,0 +1,206 @@
+//! Action plans: where a pick places its object, the sweep of a push, and the arm's timing,
+//! or why the action is masked. A plan is a pure function of the state, cached per state.
+
+use super::{Action, ActionKind, Task};
+use crate::push::{self, PushPlan};
+use crate::robot::timing::{ActionTiming, Infeasible};
+use crate::scene::{dist, on_table};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Why an action is masked out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Invalid {
+    /// The slot holds no object.
+    #[error("slot {0} holds no object")]
+    NoObject(usize),
+    /// The object is already in its goal.
+    #[error("object {0} is already sorted")]
+    Sorted(usize),
+    /// No collision-free place point was found in the goal region.
+    #[error("no free place point in the goal region of object {0}")]
+    NoPlacement(usize),
+    /// The sweep's geometry has no valid start or end.
+    #[error("no sweep for object {object}: {reason}")]
+    NoSweep {
+        /// The object.
+        object: usize,
+        /// The geometric reason.
+        reason: push::PushInfeasible,
+    },
+    /// The sweep ends before the pusher reaches its own object (it would stop at the
+    /// robot base first), so the push would move nothing it was meant to.
+    #[error("the sweep of object {0} stops before reaching it")]
+    SweepMissesObject(usize),
+    /// The arm cannot execute it.
+    #[error("object {object}: {reason}")]
+    Infeasible {
+        /// The object.
+        object: usize,
+        /// The kinematic reason.
+        reason: Infeasible,
+    },
+}
+
+/// The planned execution of one action.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Plan {
+    /// Place the object here.
+    Pick {
+        /// Place point.
+        place: [f64; 2],
+        /// The arm's motions.
+        timing: ActionTiming,
+    },
+    /// Sweep the pusher along this line.
+    Push {
+        /// The sweep.
+        sweep: PushPlan,
+        /// The arm's motions.
+        timing: ActionTiming,
+    },
+}
+
+impl Plan {
+    /// The action's duration (s).
+    pub fn duration(&self) -> f64 {
+        match self {
+            Plan::Pick { timing, .. } | Plan::Push { timing, .. } => timing.total(),
+        }
+    }
+}
+
+/// Place points stay this far inside the goal circle, so rounding never leaves a placed
+/// object a hair outside it (m).
+const PLACE_INSET: f64 = 1e-6;
+
+/// Spacing of the fallback grid of place points (m).
+const PLACEMENT_GRID: f64 = 0.005;
+
+/// Free grid points tried for reachability before a pick is declared infeasible.
+const PLACEMENT_GRID_TRIES: usize = 64;
+
+/// How far past first contact a sweep must carry its object to count (m).
+const CONTACT_MARGIN: f64 = 0.005;
+
+/// splitmix64: decorrelates the per-(step, object) placement seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Task {
+    /// The plan of `action` in the current state, or why it is masked (cached).
+    pub fn plan(&mut self, action: Action) -> Result<Plan, Invalid> {
+        let i = action.object;
+        let n = self.state.scene.len();
+        if i >= n {
+            return Err(Invalid::NoObject(i));
+        }
+        if self.is_sorted(i) {
+            return Err(Invalid::Sorted(i));
+        }
+        let slot = i + if action.kind == ActionKind::Push {
+            n
+        } else {
+            0
+        };
+        if let Some(plan) = &self.state.plans[slot] {
+            return plan.clone();
+        }
+        let plan = match action.kind {
+            ActionKind::Pick => self.plan_pick(i),
+            ActionKind::Push => self.plan_push(i),
+        };
+        self.state.plans[slot] = Some(plan.clone());
+        plan
+    }
+
+    fn plan_pick(&self, i: usize) -> Result<Plan, Invalid> {
+        let cfg = self.config();
+        let s = &self.state.scene;
+        let goal = s.goal_of(i);
+        let r = cfg.scene.object_radius;
+        let clearance = 2.0 * r + cfg.pick.padding;
+        let seed = mix(self.state.episode_seed ^ mix(((self.state.steps as u64) << 32) | i as u64));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let radius = cfg.scene.goal_radius;
+        let free = |q: [f64; 2]| {
+            s.positions
+                .iter()
+                .enumerate()
+                .all(|(j, &p)| j == i || dist(p, q) >= clearance)
+                && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r
+                && on_table(&cfg.scene, q)
+        };
+        let mut unreachable = None;
+        let mut try_place = |q: [f64; 2]| match self.model.timing.pick(s.positions[i], q) {
+            Ok(timing) => Some(Plan::Pick { place: q, timing }),
+            // A free point the arm cannot reach (near the base, say) is not the end: the
+            // next free point may be reachable.
+            Err(reason) => {
+                unreachable = Some(reason);
+                None
+            }
+        };
+        for _ in 0..cfg.pick.placement_attempts {
+            // Uniform in the disk: the square root keeps the density even.
+            let rho = (radius - PLACE_INSET) * rng.random::<f64>().sqrt();
+            let phi = std::f64::consts::TAU * rng.random::<f64>();
+            let q = [goal[0] + rho * phi.cos(), goal[1] + rho * phi.sin()];
+            if free(q) {
+                if let Some(plan) = try_place(q) {
+                    return Ok(plan);
+                }
+            }
+        }
+        // A crowded goal can have free room that random draws keep missing: scan a grid.
+        let step = PLACEMENT_GRID;
+        let cells = (radius / step).floor() as i64;
+        let mut grid: Vec<[f64; 2]> = (-cells..=cells)
+            .flat_map(|a| (-cells..=cells).map(move |b| [a as f64 * step, b as f64 * step]))
+            .filter(|o| o[0].hypot(o[1]) <= radius - PLACE_INSET)
+            .map(|o| [goal[0] + o[0], goal[1] + o[1]])
+            .filter(|&q| free(q))
+            .collect();
+        for k in 0..grid.len().min(PLACEMENT_GRID_TRIES) {
+            let pick = rng.random_range(k..grid.len());
+            grid.swap(k, pick);
+            if let Some(plan) = try_place(grid[k]) {
+                return Ok(plan);
+            }
+        }
+        Err(match unreachable {
+            Some(reason) => Invalid::Infeasible { object: i, reason },
+            None => Invalid::NoPlacement(i),
+        })
+    }
+
+    fn plan_push(&self, i: usize) -> Result<Plan, Invalid> {
+        let cfg = self.config();
+        let s = &self.state.scene;
+        let sweep = push::plan_push(
+            &s.positions,
+            i,
+            s.goal_of(i),
+            cfg.scene.object_radius,
+            cfg.robot.base_radius,
+            &cfg.push,
+        )
+        .map_err(|reason| Invalid::NoSweep { object: i, reason })?;
+        let p = s.positions[i];
+        let reach = (p[0] - sweep.start[0]) * sweep.dir[0] + (p[1] - sweep.start[1]) * sweep.dir[1]
+            - (0.5 * cfg.push.pusher_width + cfg.scene.object_radius);
+        if sweep.length() <= reach + CONTACT_MARGIN {
+            return Err(Invalid::SweepMissesObject(i));
+        }
+        let timing = self
+            .model
+            .timing
+            .push(sweep.start, sweep.end)
+            .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
+        Ok(Plan::Push { sweep, timing })
+    }
+}
