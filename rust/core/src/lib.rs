@@ -4,6 +4,7 @@
 
 pub mod batch;
 pub mod config;
+pub mod execute;
 pub mod physics;
 pub mod planner;
 pub mod push;

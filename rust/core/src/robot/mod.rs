@@ -8,6 +8,7 @@
 pub mod fk;
 pub mod ik;
 pub mod timing;
+pub mod trajectory;
 pub mod urdf;
 
 use nalgebra::Isometry3;

@@ -3,8 +3,10 @@
 //! Joint-space moves follow a synchronised time-optimal trapezoidal profile: every joint
 //! starts and stops together, so the move lasts as long as its slowest joint would alone.
 //! Cartesian segments (descend, lift, sweep) run at a fixed tool speed, checked by IK at
-//! evenly spaced samples, with the branch followed from sample to sample.
+//! evenly spaced samples, with the branch followed from sample to sample. Each action's
+//! timing carries its joint trajectory ([`super::trajectory`]).
 
+use super::trajectory::{Path, Segment, Trapezoid};
 use super::{Joints, Ur5};
 use crate::config::TimingConfig;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -30,16 +32,7 @@ pub enum Motion {
     ToHome,
 }
 
-/// A timed motion.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Segment {
-    /// What the arm does.
-    pub motion: Motion,
-    /// How long it takes (s).
-    pub duration: f64,
-}
-
-/// A feasible action's timing: its segments in order.
+/// A feasible action's timing: its segments in order, each with its joint path.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ActionTiming {
     /// The motions, in execution order.
@@ -50,6 +43,27 @@ impl ActionTiming {
     /// The whole action's duration (s).
     pub fn total(&self) -> f64 {
         self.segments.iter().map(|s| s.duration).sum()
+    }
+
+    /// The segment running `t` seconds after the action's start and the time into it (the
+    /// last segment's end past the end, the first's start before the start); `None` for an
+    /// action without segments.
+    pub fn segment_at(&self, t: f64) -> Option<(usize, f64)> {
+        let mut start = 0.0;
+        for (k, seg) in self.segments.iter().enumerate() {
+            if t < start + seg.duration || k + 1 == self.segments.len() {
+                return Some((k, t - start));
+            }
+            start += seg.duration;
+        }
+        None
+    }
+
+    /// The configuration `t` seconds after the action's start (clamped to the action);
+    /// `None` for an action without segments.
+    pub fn config_at(&self, t: f64) -> Option<Joints> {
+        self.segment_at(t)
+            .map(|(k, local)| self.segments[k].config_at(local))
     }
 }
 
@@ -127,16 +141,6 @@ fn frame(p: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
     )
 }
 
-/// Time-optimal rest-to-rest duration of one joint moving `dist` rad under `v` and `a`.
-pub fn trapezoid_time(dist: f64, v: f64, a: f64) -> f64 {
-    let dist = dist.abs();
-    if dist * a >= v * v {
-        dist / v + v / a
-    } else {
-        2.0 * (dist / a).sqrt()
-    }
-}
-
 impl Timing {
     /// Builds the model; the home configuration is the elbow-up IK solution of the
     /// configured home pose.
@@ -175,15 +179,40 @@ impl Timing {
 
     /// Duration of a synchronised joint-space move from `a` to `b` (s).
     pub fn move_time(&self, a: &Joints, b: &Joints) -> f64 {
+        self.slowest_profile(a, b).duration()
+    }
+
+    /// The profile of the joint whose move from `a` to `b` takes longest: the synchronised
+    /// move's.
+    fn slowest_profile(&self, a: &Joints, b: &Joints) -> Trapezoid {
         (0..6)
-            .map(|j| trapezoid_time(b[j] - a[j], self.vmax[j], self.amax))
-            .fold(0.0, f64::max)
+            .map(|j| Trapezoid::new(b[j] - a[j], self.vmax[j], self.amax))
+            .fold(Trapezoid::new(0.0, 1.0, 1.0), |slowest, p| {
+                if p.duration() > slowest.duration() {
+                    p
+                } else {
+                    slowest
+                }
+            })
+    }
+
+    /// The synchronised joint-space move from `a` to `b`.
+    pub fn joint_move(&self, motion: Motion, a: &Joints, b: &Joints) -> Segment {
+        let profile = self.slowest_profile(a, b);
+        Segment {
+            motion,
+            duration: profile.duration(),
+            path: Path::Joint {
+                from: *a,
+                to: *b,
+                profile,
+            },
+        }
     }
 
     /// Follows a straight Cartesian segment at fixed orientation from configuration `q0`
-    /// (already at the first pose) through `n` evenly spaced samples; returns the final
-    /// configuration and the duration (the tool speed, or slower where a joint's velocity
-    /// limit binds).
+    /// (already at the first pose) through `n` evenly spaced samples; each sample is
+    /// reached at the tool speed, or slower where a joint's velocity limit binds.
     fn cartesian(
         &self,
         q0: Joints,
@@ -192,9 +221,13 @@ impl Timing {
         n: usize,
         motion: Motion,
         waypoint: Waypoint,
-    ) -> Result<(Joints, f64), Infeasible> {
+    ) -> Result<Segment, Infeasible> {
         let mut q = q0;
         let mut t = 0.0;
+        let mut samples = Vec::with_capacity(n);
+        let mut times = Vec::with_capacity(n);
+        samples.push(q0);
+        times.push(0.0);
         let step_len = length / (n - 1) as f64;
         for k in 1..n {
             let pose = pose_at(k as f64 / (n - 1) as f64);
@@ -212,19 +245,26 @@ impl Timing {
             }
             t += (step_len / self.cfg.cartesian_speed).max(joint_time);
             q = next;
+            samples.push(q);
+            times.push(t);
         }
-        Ok((q, t))
+        Ok(Segment {
+            motion,
+            duration: t,
+            path: Path::Cartesian { samples, times },
+        })
     }
 
-    /// Reaches `pose` from `from` by a joint move, then descends vertically by the approach
-    /// height; returns (configuration above, configuration at contact, move time, descent time).
+    /// Reaches `above` from `from` by a joint move, then descends vertically by the approach
+    /// height; returns the two segments.
     fn approach(
         &self,
         from: &Joints,
+        motion: Motion,
         above: Isometry3<f64>,
         above_wp: Waypoint,
         contact_wp: Waypoint,
-    ) -> Result<(Joints, Joints, f64, f64), Infeasible> {
+    ) -> Result<[Segment; 2], Infeasible> {
         let h = self.cfg.approach_height;
         let descend = |q_above: Joints| {
             self.cartesian(
@@ -244,7 +284,7 @@ impl Timing {
             .robot
             .ik_nearest(&above, from)
             .ok_or(Infeasible::Unreachable(above_wp))?;
-        let (q_above, (q_contact, t_descend)) = match descend(nearest) {
+        let (q_above, down) = match descend(nearest) {
             Ok(down) => (nearest, down),
             // Near a singularity the nearest branch may flip on the way down while another
             // branch descends smoothly: try the others, nearest first.
@@ -257,12 +297,7 @@ impl Timing {
                     .ok_or(first)?
             }
         };
-        Ok((
-            q_above,
-            q_contact,
-            self.move_time(from, &q_above),
-            t_descend,
-        ))
+        Ok([self.joint_move(motion, from, &q_above), down])
     }
 
     /// Timing of pick(object at `p`) and place at `q`, both on the table plane.
@@ -271,25 +306,34 @@ impl Timing {
         let c = &self.cfg;
         let z_above = c.grasp_height + c.approach_height;
         let grasp = down_pose(p[0], p[1], z_above, p[1].atan2(p[0]));
-        let (q_above_p, _, t_to, t_down) =
-            self.approach(&self.home, grasp, Waypoint::Approach, Waypoint::Contact)?;
+        let [to, down] = self.approach(
+            &self.home,
+            Motion::ToApproach,
+            grasp,
+            Waypoint::Approach,
+            Waypoint::Contact,
+        )?;
         let place = down_pose(q[0], q[1], z_above, q[1].atan2(q[0]));
-        let (q_above_q, _, t_transfer, t_down2) =
-            self.approach(&q_above_p, place, Waypoint::AbovePlace, Waypoint::Place)?;
-        // A lift retraces its descent, so it takes the same time.
-        let seg = |motion, duration| Segment { motion, duration };
+        let [transfer, down2] = self.approach(
+            &to.end(),
+            Motion::Transfer,
+            place,
+            Waypoint::AbovePlace,
+            Waypoint::Place,
+        )?;
+        let hold = |motion, duration, q| Segment {
+            motion,
+            duration,
+            path: Path::Hold(q),
+        };
+        let (close, open) = (
+            hold(Motion::Close, c.gripper_close, down.end()),
+            hold(Motion::Open, c.gripper_open, down2.end()),
+        );
+        let (lift, lift2) = (retrace(&down), retrace(&down2));
+        let home = self.joint_move(Motion::ToHome, &down2.start(), &self.home);
         Ok(ActionTiming {
-            segments: vec![
-                seg(Motion::ToApproach, t_to),
-                seg(Motion::Descend, t_down),
-                seg(Motion::Close, c.gripper_close),
-                seg(Motion::Lift, t_down),
-                seg(Motion::Transfer, t_transfer),
-                seg(Motion::Descend, t_down2),
-                seg(Motion::Open, c.gripper_open),
-                seg(Motion::Lift, t_down2),
-                seg(Motion::ToHome, self.move_time(&q_above_q, &self.home)),
-            ],
+            segments: vec![to, down, close, lift, transfer, down2, open, lift2, home],
         })
     }
 
@@ -304,10 +348,15 @@ impl Timing {
         }
         let d = [dx / length, dy / length];
         let above = sweep_pose(s[0], s[1], c.push_height + c.approach_height, d);
-        let (_, q_start, t_to, t_down) =
-            self.approach(&self.home, above, Waypoint::Approach, Waypoint::Contact)?;
-        let (q_end, t_sweep) = self.cartesian(
-            q_start,
+        let [to, down] = self.approach(
+            &self.home,
+            Motion::ToApproach,
+            above,
+            Waypoint::Approach,
+            Waypoint::Contact,
+        )?;
+        let sweep = self.cartesian(
+            down.end(),
             |t| sweep_pose(s[0] + dx * t, s[1] + dy * t, c.push_height, d),
             length,
             c.sweep_samples,
@@ -316,8 +365,8 @@ impl Timing {
         )?;
         let h = c.approach_height;
         let end = sweep_pose(e[0], e[1], c.push_height, d);
-        let (q_lifted, t_lift) = self.cartesian(
-            q_end,
+        let lift = self.cartesian(
+            sweep.end(),
             |t| {
                 let mut p = end;
                 p.translation.vector.z += h * t;
@@ -328,16 +377,26 @@ impl Timing {
             Motion::Lift,
             Waypoint::Approach,
         )?;
-        let seg = |motion, duration| Segment { motion, duration };
+        let home = self.joint_move(Motion::ToHome, &lift.end(), &self.home);
         Ok(ActionTiming {
-            segments: vec![
-                seg(Motion::ToApproach, t_to),
-                seg(Motion::Descend, t_down),
-                seg(Motion::Sweep, t_sweep),
-                seg(Motion::Lift, t_lift),
-                seg(Motion::ToHome, self.move_time(&q_lifted, &self.home)),
-            ],
+            segments: vec![to, down, sweep, lift, home],
         })
+    }
+}
+
+/// A lift that retraces the descent `down` backwards, in the same time.
+fn retrace(down: &Segment) -> Segment {
+    let path = match &down.path {
+        Path::Cartesian { samples, times } => Path::Cartesian {
+            samples: samples.iter().rev().copied().collect(),
+            times: times.iter().rev().map(|t| down.duration - t).collect(),
+        },
+        other => other.clone(),
+    };
+    Segment {
+        motion: Motion::Lift,
+        duration: down.duration,
+        path,
     }
 }
 
@@ -392,12 +451,13 @@ mod tests {
         // v = pi/2, a = 2.5: the cruise phase exists above v^2 / a = 0.987 rad.
         let (v, a) = (std::f64::consts::FRAC_PI_2, 2.5);
         let long = 2.0;
-        assert!((trapezoid_time(long, v, a) - (long / v + v / a)).abs() < 1e-12);
+        let time = |dist| Trapezoid::new(dist, v, a).duration();
+        assert!((time(long) - (long / v + v / a)).abs() < 1e-12);
         let short = 0.5;
-        assert!((trapezoid_time(short, v, a) - 2.0 * (short / a).sqrt()).abs() < 1e-12);
+        assert!((time(short) - 2.0 * (short / a).sqrt()).abs() < 1e-12);
         // The two branches meet where the cruise phase vanishes.
         let edge = v * v / a;
-        assert!((trapezoid_time(edge, v, a) - 2.0 * v / a).abs() < 1e-12);
+        assert!((time(edge) - 2.0 * v / a).abs() < 1e-12);
     }
 
     #[test]
@@ -449,6 +509,50 @@ mod tests {
             .find(|s| s.motion == Motion::Sweep)
             .unwrap();
         assert!(sweep.duration >= 0.25 / 0.1 - 1e-9);
+    }
+
+    #[test]
+    fn trajectories_are_continuous_and_follow_the_tool_path() {
+        let m = model();
+        let (s, e) = ([-0.45, 0.10], [-0.30, -0.05]);
+        for timing in [m.pick(s, e).unwrap(), m.push(s, e).unwrap()] {
+            let segs = &timing.segments;
+            assert_eq!(segs[0].start(), m.home());
+            assert_eq!(segs[segs.len() - 1].end(), m.home());
+            for pair in segs.windows(2) {
+                assert_eq!(pair[0].end(), pair[1].start(), "{:?}", pair[1].motion);
+            }
+            // config_at walks the segments in order, ends included.
+            let close = |a: Joints, b: Joints| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-9);
+            let mut t = 0.0;
+            for seg in segs {
+                let q = timing.config_at(t + 0.25 * seg.duration).unwrap();
+                assert!(
+                    close(q, seg.config_at(0.25 * seg.duration)),
+                    "{:?}",
+                    seg.motion
+                );
+                t += seg.duration;
+            }
+            assert_eq!(timing.config_at(t + 1.0), Some(m.home()));
+        }
+        // Mid-sweep the tool is on the straight line from s to e at the sweep height.
+        let push = m.push(s, e).unwrap();
+        let sweep = push
+            .segments
+            .iter()
+            .find(|g| g.motion == Motion::Sweep)
+            .unwrap();
+        for k in 0..=10 {
+            let p = m
+                .robot()
+                .fk(&sweep.config_at(sweep.duration * k as f64 / 10.0));
+            let p = p.translation.vector;
+            let (ux, uy) = (e[0] - s[0], e[1] - s[1]);
+            let across = ((p.x - s[0]) * uy - (p.y - s[1]) * ux) / ux.hypot(uy);
+            assert!(across.abs() < 2e-3, "{across}");
+            assert!((p.z - m.config().push_height).abs() < 2e-3, "{}", p.z);
+        }
     }
 
     #[test]

@@ -51,7 +51,6 @@ impl Task {
             table.positions = outcome.positions;
             return vec![image(&table, overlay)];
         };
-        let speed = self.model.config.timing.cartesian_speed;
         let mut positions = Vec::new();
         (1..=frames)
             .map(|k| {
@@ -62,8 +61,8 @@ impl Task {
                 if k == frames {
                     positions.clone_from(&outcome.positions);
                 } else {
-                    self.sim
-                        .simulate(&self.state.scene.positions, &cut, speed, &mut positions);
+                    self.planar
+                        .sweep(&self.state.scene.positions, &cut, &mut positions);
                 }
                 table.positions.clone_from(&positions);
                 let overlay = Overlay::Push {

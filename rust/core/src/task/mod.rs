@@ -14,7 +14,7 @@ pub use plan::{Invalid, Plan};
 pub use state::TaskState;
 
 use crate::config::{Config, InvalidAction};
-use crate::physics::PushSim;
+use crate::execute::{Engine, Planar};
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
 use crate::scene::{dist, on_table, Scene, SceneError};
@@ -135,7 +135,7 @@ pub struct Model {
 /// One sorting environment.
 pub struct Task {
     model: Arc<Model>,
-    sim: PushSim,
+    planar: Planar,
     state: TaskState,
 }
 
@@ -154,7 +154,7 @@ const RESET_ATTEMPTS: usize = 100;
 impl Task {
     /// A task with an empty table; call [`Task::reset`] before stepping.
     pub fn new(model: Arc<Model>) -> Task {
-        let sim = PushSim::new(&model.config);
+        let planar = Planar::new(&model.config);
         let state = TaskState {
             scene: Scene {
                 positions: Vec::new(),
@@ -170,7 +170,11 @@ impl Task {
             status: Status::Running,
             plans: Vec::new(),
         };
-        Task { model, sim, state }
+        Task {
+            model,
+            planar,
+            state,
+        }
     }
 
     /// The shared model.
@@ -348,19 +352,10 @@ impl Task {
     pub fn predict(&mut self, action: Action) -> Outcome {
         let plan = self.plan(action);
         let before = &self.state.scene.positions;
-        let mut positions = before.clone();
-        match &plan {
-            Ok(Plan::Pick { place, .. }) => positions[action.object] = *place,
-            Ok(Plan::Push { sweep, .. }) => {
-                self.sim.simulate(
-                    before,
-                    sweep,
-                    self.model.config.timing.cartesian_speed,
-                    &mut positions,
-                );
-            }
-            Err(_) => {}
-        }
+        let positions = match &plan {
+            Ok(p) => self.planar.execute(&self.state.scene, action, p).positions,
+            Err(_) => before.clone(),
+        };
         let moved = (0..positions.len())
             .filter(|&j| dist(positions[j], before[j]) > 1e-4)
             .collect();
