@@ -15,7 +15,9 @@ from typing import Any
 from forearm_push import ConfigError
 from forearm_push.config import load_config
 
-ALGORITHMS = ("maskable_ppo", "ppo", "dqn")
+ALGORITHMS = ("maskable_ppo", "ppo", "dqn", "rllib_ppo")
+# Trained by agents.rllib_train on Ray (pip install ".[rllib]"), the others by SB3.
+RLLIB_ALGORITHMS = ("rllib_ppo",)
 NETWORKS = ("mlp", "slot_attention")
 
 
@@ -54,6 +56,19 @@ class Eval:
 
 
 @dataclass
+class Rllib:
+    """``[rllib]``: the Ray side of an RLlib run (``n_envs`` is then the envs of each env
+    runner, ``threads`` their batch's threads)."""
+
+    env_runners: int = 2
+    cpus_per_env_runner: int = 1
+    # RLlib has no reward normaliser: rewards (minus seconds) are multiplied by this.
+    reward_scale: float = 0.1
+    # A running cluster's address ("auto" or "host:port"); empty: start Ray on this machine.
+    address: str = ""
+
+
+@dataclass
 class TrainConfig:
     """A whole training run."""
 
@@ -70,6 +85,7 @@ class TrainConfig:
     policy: Policy = field(default_factory=Policy)
     normalize: Normalize = field(default_factory=Normalize)
     eval: Eval = field(default_factory=Eval)
+    rllib: Rllib = field(default_factory=Rllib)
     hyperparameters: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -88,7 +104,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """Build and validate; raises :class:`TrainConfigError` naming the first bad key."""
-        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval}
+        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval, "rllib": Rllib}
         values = _fields(cls, {k: v for k, v in data.items() if k not in sections}, "")
         for name, section in sections.items():
             raw = data.get(name, {})
@@ -114,6 +130,8 @@ class TrainConfig:
             "eval.freq": self.eval.freq, "eval.episodes": self.eval.episodes,
             "eval.n_envs": self.eval.n_envs, "policy.embed_dim": self.policy.embed_dim,
             "policy.heads": self.policy.heads, "policy.layers": self.policy.layers,
+            "rllib.env_runners": self.rllib.env_runners,
+            "rllib.cpus_per_env_runner": self.rllib.cpus_per_env_runner,
         }  # fmt: skip
         for key, value in positive.items():
             if value < 1:
@@ -127,11 +145,13 @@ class TrainConfig:
             raise TrainConfigError(
                 f"policy.network: {self.policy.network!r} is not one of {NETWORKS}"
             )
+        if self.algorithm in RLLIB_ALGORITHMS:
+            self._check_rllib()
         if self.policy.network == "slot_attention":
-            if self.algorithm != "maskable_ppo":
+            if self.algorithm not in ("maskable_ppo", *RLLIB_ALGORITHMS):
                 raise TrainConfigError(
-                    f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo', "
-                    f"not {self.algorithm!r}"
+                    f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo' or "
+                    f"{RLLIB_ALGORITHMS}, not {self.algorithm!r}"
                 )
             if self.normalize.observations:
                 raise TrainConfigError(
@@ -155,12 +175,28 @@ class TrainConfig:
             raise TrainConfigError(f"env: {e}") from e
         self._check_hyperparameters()
 
-    def _check_hyperparameters(self) -> None:
-        from agents.train import algorithm_class
+    def _check_rllib(self) -> None:
+        if not self.rllib.reward_scale > 0:
+            raise TrainConfigError(
+                f"rllib.reward_scale: must be > 0, got {self.rllib.reward_scale}"
+            )
+        if self.normalize.observations or self.normalize.rewards:
+            raise TrainConfigError(
+                "normalize: RLlib runs normalise nothing (rllib.reward_scale scales the "
+                "rewards); set normalize.observations and normalize.rewards to false"
+            )
 
-        params = inspect.signature(algorithm_class(self.algorithm).__init__).parameters
-        reserved = {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
-                    "verbose", "device", "_init_setup_model"}  # fmt: skip
+    def _check_hyperparameters(self) -> None:
+        if self.algorithm in RLLIB_ALGORITHMS:
+            from agents.rllib_train import RESERVED, hyperparameters_of
+
+            params, reserved = hyperparameters_of(self.algorithm), RESERVED
+        else:
+            from agents.train import algorithm_class
+
+            params = dict(inspect.signature(algorithm_class(self.algorithm).__init__).parameters)
+            reserved = {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
+                        "verbose", "device", "_init_setup_model"}  # fmt: skip
         for key, value in self.hyperparameters.items():
             if key not in params or key in reserved:
                 allowed = sorted(set(params) - reserved)

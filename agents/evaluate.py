@@ -1,6 +1,6 @@
 """Trained agents against the shipped policies on the same held-out scenes.
 
-    python -m agents.evaluate agents/trained/maskable_ppo [more run directories]
+    python -m agents.evaluate agents/trained/maskable_ppo [more run directories, SB3 or RLlib]
         [--scenes 30] [--n-min 3] [--n-max 10] [--seed 2000000] [--out results/evaluate]
 
 Scene k with n objects comes from seed ``seed + 1000 n + k`` for every method, as in
@@ -26,7 +26,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
-from agents.config import TrainConfig
+from agents.config import RLLIB_ALGORITHMS, TrainConfig
 from agents.train import CONFIG, MODEL, NORMALIZER, algorithm_class
 from forearm_push import experiment
 from forearm_push.config import config_dict, load_config
@@ -72,6 +72,17 @@ class AgentPolicy:
         return np.asarray(action, dtype=np.int64), state
 
 
+def load_agent(run: str | Path) -> Any:
+    """A run directory of ``agents.train`` as a policy: :class:`AgentPolicy` for SB3, or
+    ``agents.rllib_train.RLlibAgent`` for RLlib (``train.json`` tells)."""
+    config = Path(run) / CONFIG
+    if config.is_file() and json.loads(config.read_text())["algorithm"] in RLLIB_ALGORITHMS:
+        from agents.rllib_train import RLlibAgent
+
+        return RLlibAgent(run)
+    return AgentPolicy(run)
+
+
 def comparable(configs: list[dict[str, Any]]) -> None:
     """Raise ``ValueError`` unless the env configs differ at most in the state layout (the
     same scenes and the same physics for everyone)."""
@@ -93,7 +104,7 @@ def evaluate(
     """Every agent and every method of ``settings`` on the same scenes; print and write the
     experiment's outputs to ``settings.out``."""
     torch.set_num_threads(1)
-    agents = [AgentPolicy(r) for r in runs]
+    agents = [load_agent(r) for r in runs]
     names = [a.name for a in agents]
     if len(set(names)) < len(names) or set(names) & set(experiment.NAMES):
         raise ValueError(f"agent directory names must be distinct and not policy names: {names}")
@@ -119,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m agents.evaluate", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("runs", nargs="+", help="trained run directories (holding model.zip)")
+    parser.add_argument("runs", nargs="+", help="trained run directories (of agents.train)")
     parser.add_argument("--scenes", type=int, default=30, help="scenes per object count")
     parser.add_argument("--n-min", type=int, default=3)
     parser.add_argument("--n-max", type=int, default=10)

@@ -2,6 +2,7 @@
 
     python -m agents.train configs/train/maskable_ppo.toml [--total-timesteps N] [--seed S]
         [--out DIR] [--resume results/train/maskable_ppo/checkpoints/model_100000_steps.zip]
+    python -m agents.train configs/train/rllib_ppo.toml [--address auto]   # agents.rllib_train
 
 MaskablePPO trains on the Rust batch (``forearm_push.sb3.SortVecEnv``) with the action masks;
 PPO and DQN train on the same batch without them, so a masked action is executed as invalid
@@ -24,7 +25,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from agents.config import TrainConfig
+from agents.config import RLLIB_ALGORITHMS, TrainConfig
 from agents.networks import SlotPolicy
 from forearm_push.config import config_dict, load_config
 from forearm_push.sb3 import SortVecEnv
@@ -177,7 +178,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--total-timesteps", type=int, help="override total_timesteps")
     parser.add_argument("--out", help="override out")
     parser.add_argument("--seed", type=int, help="override seed")
-    parser.add_argument("--resume", help="a checkpoint .zip to continue from")
+    parser.add_argument("--resume", help="a checkpoint .zip (RLlib: directory) to continue from")
+    parser.add_argument("--address", help="RLlib: the Ray cluster to join (auto, host:port)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     overrides = {
@@ -187,6 +189,12 @@ def main(argv: list[str] | None = None) -> None:
         if value is not None
     }  # fmt: skip
     config = TrainConfig.from_toml(args.config, **overrides)
+    if config.algorithm in RLLIB_ALGORITHMS:
+        from agents import rllib_train
+
+        rllib_train.train(config, args.resume, args.address, progress=not args.no_progress)
+        print(f"saved {Path(config.out) / rllib_train.CHECKPOINT}")
+        return
     train(config, args.resume, progress=not args.no_progress)
     print(f"saved {Path(config.out) / MODEL}")
 
