@@ -2,6 +2,7 @@
 training time spent in the environment.
 
     python -m agents.bench configs/train/maskable_ppo.toml [--steps 16384] [--json out.json]
+    python -m agents.bench configs/train/rllib_ppo.toml     # RLlib, 1 and 2 env runners, vs SB3
 
 Both runs train the config's algorithm and policy for the same number of steps with the same
 seed; the environment's time is what its ``reset``, ``step`` and ``action_masks`` calls take,
@@ -23,7 +24,7 @@ from rich.console import Console
 from rich.table import Table
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
-from agents.config import TrainConfig
+from agents.config import RLLIB_ALGORITHMS, TrainConfig
 from agents.train import algorithm_class, hyperparameters, policy_spec, wrap
 from forearm_push.config import load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
@@ -85,6 +86,25 @@ def measure(config: TrainConfig, kind: str, steps: int) -> dict[str, float]:
     }
 
 
+def rllib(config: TrainConfig, steps: int, path: str | None) -> None:
+    """RLlib with 1 and 2 env runners over the config's envs, and SB3's MaskablePPO on the
+    same recipe in one batch."""
+    from agents import rllib_train
+
+    results = {f"rllib, {k} env runners": rllib_train.measure(config, k, steps) for k in (1, 2)}
+    results["sb3 maskable_ppo, batch"] = measure(rllib_train.sb3_recipe(config), "batch", steps)
+    envs = config.rllib.env_runners * config.n_envs
+    table = Table(title=f"{config.policy.network}, {envs} envs, {steps} steps")
+    for column in ("run", "env steps/s", "seconds"):
+        table.add_column(column, justify="right")
+    for name, r in results.items():
+        table.add_row(name, f"{r['steps_per_s']:.0f}", f"{r['seconds']:.1f}")
+    Console().print(table)
+    if path:
+        with open(path, "w") as f:
+            json.dump({"config": config.to_json(), "steps": steps, **results}, f, indent=2)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m agents.bench", description=__doc__.split("\n")[0]
@@ -95,6 +115,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--json", help="also write the numbers here")
     args = parser.parse_args(argv)
     config = TrainConfig.from_toml(args.config)
+    if config.algorithm in RLLIB_ALGORITHMS:
+        rllib(config, args.steps, args.json)
+        return
     if args.n_envs is not None:
         config = replace(config, n_envs=args.n_envs)
         config.validate()

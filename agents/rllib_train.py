@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import inspect
 import json
+import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -191,6 +193,46 @@ def train(
     finally:
         if started:
             ray.shutdown()
+
+
+def measure(config: TrainConfig, env_runners: int, steps: int) -> dict[str, float]:
+    """Train ``steps`` env steps with ``env_runners`` runners sharing the config's envs
+    (``rllib.env_runners * n_envs``); env steps/s over the ``train()`` calls (not the
+    start-up)."""
+    envs = config.rllib.env_runners * config.n_envs
+    if envs % env_runners:
+        raise ValueError(f"{envs} envs do not split over {env_runners} env runners")
+    config = replace(config, n_envs=envs // env_runners)
+    torch.set_num_threads(config.torch_threads)
+    started = connect(config.rllib.address)
+    try:
+        algo = ppo_config(config, env_runners).build_algo()
+        sampled, seconds = 0, 0.0
+        while sampled < steps:
+            start = time.perf_counter()
+            sampled = int(algo.train()[NUM_ENV_STEPS_SAMPLED_LIFETIME])
+            seconds += time.perf_counter() - start
+        algo.stop()
+    finally:
+        if started:
+            ray.shutdown()
+    return {"steps_per_s": sampled / seconds, "seconds": seconds, "steps": sampled}
+
+
+def sb3_recipe(config: TrainConfig) -> TrainConfig:
+    """The same recipe for SB3's MaskablePPO on the batch: all the runners' envs in one
+    batch, the same network and PPO settings."""
+    h = config.hyperparameters
+    envs = config.rllib.env_runners * config.n_envs
+    names = {"lr": "learning_rate", "minibatch_size": "batch_size", "num_epochs": "n_epochs",
+             "gamma": "gamma", "lambda_": "gae_lambda", "entropy_coeff": "ent_coef",
+             "clip_param": "clip_range", "grad_clip": "max_grad_norm"}  # fmt: skip
+    hyperparameters = {sb3: h[key] for key, sb3 in names.items() if key in h}
+    hyperparameters["n_steps"] = h.get("train_batch_size_per_learner", 4000) // envs
+    data = json.loads(config.to_json())
+    data.update(algorithm="maskable_ppo", n_envs=envs, threads=0, rllib={},
+                hyperparameters=hyperparameters)  # fmt: skip
+    return TrainConfig.from_dict(data)
 
 
 class RLlibAgent(ModulePolicy):
