@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 import ray
 import torch
-from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
@@ -142,10 +141,10 @@ def train(
     resume: str | Path | None = None,
     address: str | None = None,
     progress: bool = True,
-) -> Algorithm:
+) -> Path:
     """Train as configured, on the cluster at ``address`` (or ``rllib.address``, or a Ray
     started here, or the one this process is connected to), checkpointing and evaluating
-    on the way; returns the algorithm, stopped, its final checkpoint in ``out/checkpoint``."""
+    on the way; returns the final checkpoint, ``out/checkpoint``."""
     torch.set_num_threads(config.torch_threads)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -189,7 +188,7 @@ def train(
         if writer is not None:
             writer.close()
         algo.stop()
-        return algo
+        return out / CHECKPOINT
     finally:
         if started:
             ray.shutdown()

@@ -192,8 +192,8 @@ def main(argv: list[str] | None = None) -> None:
     if config.algorithm in RLLIB_ALGORITHMS:
         from agents import rllib_train
 
-        rllib_train.train(config, args.resume, args.address, progress=not args.no_progress)
-        print(f"saved {Path(config.out) / rllib_train.CHECKPOINT}")
+        path = rllib_train.train(config, args.resume, args.address, not args.no_progress)
+        print(f"saved {path}")
         return
     train(config, args.resume, progress=not args.no_progress)
     print(f"saved {Path(config.out) / MODEL}")

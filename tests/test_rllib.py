@@ -32,7 +32,7 @@ from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 from agents.config import TrainConfig, TrainConfigError
 from agents.evaluate import evaluate
-from agents.rllib_train import CHECKPOINT, CONFIG, ppo_config
+from agents.rllib_train import CHECKPOINT, CONFIG, ppo_config, sb3_recipe
 from agents.train import main
 from forearm_push import experiment
 from forearm_push.registration import SORT_V0
@@ -166,6 +166,19 @@ def test_rllib_config_errors_name_the_key() -> None:
         data = {**base, **{k: {**base[k], **v} for k, v in change.items()}}
         with pytest.raises(TrainConfigError, match=message):
             TrainConfig.from_dict(data)
+
+
+def test_the_benchmark_compares_sb3_on_the_same_recipe() -> None:
+    rllib = TrainConfig.from_toml(ROOT / "configs" / "train" / "rllib_ppo.toml")
+    sb3 = sb3_recipe(rllib)
+    assert (sb3.algorithm, sb3.n_envs, sb3.policy, sb3.env) == (
+        "maskable_ppo", 16, rllib.policy, rllib.env,
+    )  # fmt: skip
+    h = rllib.hyperparameters
+    assert sb3.hyperparameters["n_steps"] * sb3.n_envs == h["train_batch_size_per_learner"]
+    assert sb3.hyperparameters["batch_size"] == h["minibatch_size"]
+    assert sb3.hyperparameters["n_epochs"] == h["num_epochs"]
+    assert sb3.hyperparameters["learning_rate"] == h["lr"]
 
 
 def small_config(out: Path, **changes: Any) -> TrainConfig:
