@@ -102,7 +102,9 @@ def rllib(config: TrainConfig, steps: int, path: str | None) -> None:
     Console().print(table)
     if path:
         with open(path, "w") as f:
-            json.dump({"config": config.to_json(), "steps": steps, **results}, f, indent=2)
+            json.dump(
+                {"config": json.loads(config.to_json()), "steps": steps, **results}, f, indent=2
+            )
 
 
 def main(argv: list[str] | None = None) -> None:

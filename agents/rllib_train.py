@@ -99,11 +99,11 @@ def ppo_config(config: TrainConfig, env_runners: int | None = None) -> PPOConfig
 
 
 def connect(address: str | None) -> bool:
-    """Join the cluster at ``address`` (or start Ray here); False if this process was
-    connected already."""
+    """Join the cluster at ``address`` (or start a new Ray here, even if one runs already);
+    False if this process was connected already."""
     if ray.is_initialized():
         return False
-    ray.init(address=address or None, include_dashboard=False)
+    ray.init(address=address or "local", include_dashboard=False)
     return True
 
 

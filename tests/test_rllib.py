@@ -281,7 +281,8 @@ def test_the_train_command_joins_the_cluster(cluster: Cluster, tmp_path: Path) -
 
 
 def test_the_docs_example_runs() -> None:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # The example starts its own Ray, not the cluster of the fixture (which sets RAY_ADDRESS).
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"} | {"PYTHONPATH": str(ROOT)}
     done = subprocess.run(
         [sys.executable, str(ROOT / "docs" / "examples" / "rllib_ppo.py"), "--iterations", "1"],
         capture_output=True, text=True, env=env, timeout=600, check=False,

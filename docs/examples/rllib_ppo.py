@@ -27,7 +27,9 @@ args = parser.parse_args()
 if args.address:
     ray.init(address=args.address)
 else:
-    ray.init(num_cpus=2, object_store_memory=200 * 1024**2, include_dashboard=False)
+    ray.init(
+        address="local", num_cpus=2, object_store_memory=200 * 1024**2, include_dashboard=False
+    )
 
 config = (
     PPOConfig()
