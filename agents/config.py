@@ -3,7 +3,6 @@ trains, so a typo or a wrong type fails at once naming the key."""
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 import tomllib
@@ -12,11 +11,11 @@ import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from agents.algorithms import algorithm_class
+from agents.algorithms import RLLIB_ALGORITHMS, hyperparameters_of
 from forearm_push import ConfigError
 from forearm_push.config import load_config
 
-ALGORITHMS = ("maskable_ppo", "ppo", "dqn")
+ALGORITHMS = ("maskable_ppo", "ppo", "dqn", *RLLIB_ALGORITHMS)
 NETWORKS = ("mlp", "slot_attention")
 
 
@@ -55,6 +54,19 @@ class Eval:
 
 
 @dataclass
+class Rllib:
+    """``[rllib]``: the Ray side of an RLlib run (``n_envs`` is then the envs of each env
+    runner, ``threads`` their batch's threads)."""
+
+    env_runners: int = 2
+    cpus_per_env_runner: int = 1
+    # RLlib has no reward normaliser: rewards (minus seconds) are multiplied by this.
+    reward_scale: float = 0.1
+    # A running cluster's address ("auto" or "host:port"); empty: start Ray on this machine.
+    address: str = ""
+
+
+@dataclass
 class TrainConfig:
     """A whole training run."""
 
@@ -71,6 +83,7 @@ class TrainConfig:
     policy: Policy = field(default_factory=Policy)
     normalize: Normalize = field(default_factory=Normalize)
     eval: Eval = field(default_factory=Eval)
+    rllib: Rllib = field(default_factory=Rllib)
     hyperparameters: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -89,7 +102,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """Build and validate; raises :class:`TrainConfigError` naming the first bad key."""
-        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval}
+        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval, "rllib": Rllib}
         values = _fields(cls, {k: v for k, v in data.items() if k not in sections}, "")
         for name, section in sections.items():
             raw = data.get(name, {})
@@ -115,6 +128,8 @@ class TrainConfig:
             "eval.freq": self.eval.freq, "eval.episodes": self.eval.episodes,
             "eval.n_envs": self.eval.n_envs, "policy.embed_dim": self.policy.embed_dim,
             "policy.heads": self.policy.heads, "policy.layers": self.policy.layers,
+            "rllib.env_runners": self.rllib.env_runners,
+            "rllib.cpus_per_env_runner": self.rllib.cpus_per_env_runner,
         }  # fmt: skip
         for key, value in positive.items():
             if value < 1:
@@ -128,11 +143,13 @@ class TrainConfig:
             raise TrainConfigError(
                 f"policy.network: {self.policy.network!r} is not one of {NETWORKS}"
             )
+        if self.algorithm in RLLIB_ALGORITHMS:
+            self._check_rllib()
         if self.policy.network == "slot_attention":
-            if self.algorithm != "maskable_ppo":
+            if self.algorithm not in ("maskable_ppo", *RLLIB_ALGORITHMS):
                 raise TrainConfigError(
-                    f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo', "
-                    f"not {self.algorithm!r}"
+                    f"policy.network: 'slot_attention' needs algorithm 'maskable_ppo' or "
+                    f"{RLLIB_ALGORITHMS}, not {self.algorithm!r}"
                 )
             if self.normalize.observations:
                 raise TrainConfigError(
@@ -156,10 +173,19 @@ class TrainConfig:
             raise TrainConfigError(f"env: {e}") from e
         self._check_hyperparameters()
 
+    def _check_rllib(self) -> None:
+        if not self.rllib.reward_scale > 0:
+            raise TrainConfigError(
+                f"rllib.reward_scale: must be > 0, got {self.rllib.reward_scale}"
+            )
+        if self.normalize.observations or self.normalize.rewards:
+            raise TrainConfigError(
+                "normalize: RLlib runs normalise nothing (rllib.reward_scale scales the "
+                "rewards); set normalize.observations and normalize.rewards to false"
+            )
+
     def _check_hyperparameters(self) -> None:
-        params = inspect.signature(algorithm_class(self.algorithm).__init__).parameters
-        reserved = {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
-                    "verbose", "device", "_init_setup_model"}  # fmt: skip
+        params, reserved = hyperparameters_of(self.algorithm)
         for key, value in self.hyperparameters.items():
             if key not in params or key in reserved:
                 allowed = sorted(set(params) - reserved)
