@@ -114,3 +114,20 @@ def test_version_is_the_crate_version() -> None:
 
     cargo = tomllib.loads((URDF.parents[3] / "Cargo.toml").read_text())
     assert forearm_push.__version__ == cargo["workspace"]["package"]["version"]
+
+
+def test_python_help_has_no_rust_markup() -> None:
+    import inspect
+
+    from forearm_push import _core
+
+    docs = {}
+    for name, obj in vars(_core).items():
+        if inspect.isclass(obj):
+            docs[name] = obj.__doc__
+            for attr, member in vars(obj).items():
+                if not attr.startswith("__"):
+                    docs[f"{name}.{attr}"] = getattr(member, "__doc__", None)
+    assert docs["UR5.push_time"] and docs["UR5"]
+    for where, doc in docs.items():
+        assert "`" not in (doc or "") and "[`" not in (doc or ""), f"{where}: {doc}"

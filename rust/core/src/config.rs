@@ -23,12 +23,23 @@ pub enum ConfigError {
         /// The OS error.
         message: String,
     },
-    /// Not valid TOML, or a key unknown or of the wrong type (the message names it).
+    /// Not valid TOML.
     #[error("invalid config: {0}")]
     Parse(String),
-    /// An override names no key of any section.
+    /// A key that no section of the default has (`section.key`, or a bare key).
     #[error("unknown config key `{0}`")]
     UnknownKey(String),
+    /// A section given a value that is not a table.
+    #[error("config key `{0}` is a section: give it a table")]
+    NotATable(String),
+    /// A value of the wrong type for its key.
+    #[error("config key `{key}`: {message}")]
+    WrongType {
+        /// The key, `section.name`.
+        key: String,
+        /// What serde expected and got.
+        message: String,
+    },
     /// An override's bare key exists in several sections.
     #[error("ambiguous config key `{key}`: write it as one of {candidates}")]
     AmbiguousKey {
@@ -348,13 +359,17 @@ impl Config {
         toml::to_string(self).expect("a config always serialises")
     }
 
-    /// The config from a parsed table merged over the default.
+    /// The config from a parsed table merged over the default. Keys are checked against the
+    /// default before serde sees them, so an unknown or mistyped key gets the same one-line
+    /// error however it was given (file, section dict, dotted override).
     pub fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
-        let mut base = paper_table();
-        merge(&mut base, table);
-        let config: Config = toml::Value::Table(base)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        let paper = paper_table();
+        check_keys(&table, &paper)?;
+        let mut base = paper.clone();
+        merge(&mut base, table.clone());
+        let config = deserialize(base).map_err(|e| {
+            wrong_type(&table, &paper).unwrap_or_else(|| ConfigError::Parse(e.message().into()))
+        })?;
         config.validate()?;
         Ok(config)
     }
@@ -369,7 +384,8 @@ impl Config {
         for (key, value) in overrides {
             let (section, name) = match key.split_once('.') {
                 Some((s, n)) => (s.to_string(), Some(n.to_string())),
-                None if paper.contains_key(&key) => (key.clone(), None),
+                // A table is a section (an unknown one is named by `from_table`).
+                None if paper.contains_key(&key) || value.is_table() => (key.clone(), None),
                 None => {
                     let owners: Vec<&String> = paper
                         .iter()
@@ -392,9 +408,7 @@ impl Config {
                     }
                 }
             };
-            let Some(section_table) = paper.get(&section).and_then(|t| t.as_table()) else {
-                return Err(ConfigError::UnknownKey(key));
-            };
+            // Unknown sections and keys are left to `from_table`, which names them.
             let entry = out
                 .entry(section.clone())
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -403,18 +417,11 @@ impl Config {
             };
             match name {
                 Some(name) => {
-                    if !section_table.contains_key(&name) {
-                        return Err(ConfigError::UnknownKey(format!("{section}.{name}")));
-                    }
                     target.insert(name, value);
                 }
                 None => match value {
                     toml::Value::Table(t) => merge(target, t),
-                    _ => {
-                        return Err(ConfigError::Parse(format!(
-                            "`{section}` is a section: give it a table"
-                        )))
-                    }
+                    _ => return Err(ConfigError::NotATable(section)),
                 },
             }
         }
@@ -571,6 +578,51 @@ impl Config {
     }
 }
 
+fn deserialize(table: toml::Table) -> Result<Config, toml::de::Error> {
+    toml::Value::Table(table).try_into()
+}
+
+/// Every section of `table` is a section of the default holding a table, and every key in
+/// it a key of that section.
+fn check_keys(table: &toml::Table, paper: &toml::Table) -> Result<(), ConfigError> {
+    for (section, value) in table {
+        let Some(known) = paper.get(section).and_then(toml::Value::as_table) else {
+            let first = value.as_table().and_then(|t| t.keys().next());
+            return Err(ConfigError::UnknownKey(match first {
+                Some(name) => format!("{section}.{name}"),
+                None => section.clone(),
+            }));
+        };
+        let toml::Value::Table(entries) = value else {
+            return Err(ConfigError::NotATable(section.clone()));
+        };
+        if let Some(name) = entries.keys().find(|name| !known.contains_key(*name)) {
+            return Err(ConfigError::UnknownKey(format!("{section}.{name}")));
+        }
+    }
+    Ok(())
+}
+
+/// The first key of `table` (known keys only) whose value alone, over the default, fails to
+/// deserialize: serde's errors locate the key only in their multi-line display.
+fn wrong_type(table: &toml::Table, paper: &toml::Table) -> Option<ConfigError> {
+    for (section, entries) in table {
+        for (name, value) in entries.as_table()? {
+            let mut one = paper.clone();
+            if let Some(toml::Value::Table(t)) = one.get_mut(section) {
+                t.insert(name.clone(), value.clone());
+            }
+            if let Err(e) = deserialize(one) {
+                return Some(ConfigError::WrongType {
+                    key: format!("{section}.{name}"),
+                    message: e.message().to_string(),
+                });
+            }
+        }
+    }
+    None
+}
+
 fn out_of_range(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigError {
     ConfigError::OutOfRange {
         key: key.to_string(),
@@ -658,5 +710,50 @@ mod tests {
         let err =
             Config::qualify_overrides([("nope".to_string(), toml::Value::Integer(1))]).unwrap_err();
         assert!(matches!(err, ConfigError::UnknownKey(ref k) if k == "nope"));
+    }
+
+    fn section(name: &str, key: &str, value: toml::Value) -> (String, toml::Value) {
+        let mut t = toml::Table::new();
+        t.insert(key.to_string(), value);
+        (name.to_string(), toml::Value::Table(t))
+    }
+
+    #[test]
+    fn a_bad_key_reads_the_same_however_it_is_given() {
+        let cases = [
+            ("n_objectz", toml::Value::Integer(3), "unknown config key `scene.n_objectz`"),
+            (
+                "n_objects",
+                toml::Value::String("x".into()),
+                "config key `scene.n_objects`: invalid type: string \"x\", expected an array of length 2",
+            ),
+        ];
+        for (key, value, message) in cases {
+            let dotted = Config::build(None, [(format!("scene.{key}"), value.clone())]);
+            let nested = Config::build(None, [section("scene", key, value.clone())]);
+            let text = format!("[scene]\n{key} = {value}\n");
+            for err in [dotted, nested, Config::from_toml_str(&text)] {
+                assert_eq!(err.unwrap_err().to_string(), message);
+            }
+        }
+        let err = Config::from_toml_str("[scnee]\nn_objects = [3, 3]\n").unwrap_err();
+        assert_eq!(err.to_string(), "unknown config key `scnee.n_objects`");
+        let nested = Config::build(
+            None,
+            [section("scnee", "n_objects", toml::Value::Integer(3))],
+        );
+        assert_eq!(
+            nested.unwrap_err().to_string(),
+            "unknown config key `scnee.n_objects`"
+        );
+        let err = Config::build(None, [("scene".to_string(), toml::Value::Integer(3))]);
+        assert!(matches!(err, Err(ConfigError::NotATable(ref k)) if k == "scene"));
+        let err = Config::from_toml_str("task = 3\n").unwrap_err();
+        assert!(matches!(err, ConfigError::NotATable(ref k) if k == "task"));
+        let err = Config::from_toml_str("[task]\nmax_steps = 1.5\n").unwrap_err();
+        assert!(
+            matches!(err, ConfigError::WrongType { ref key, .. } if key == "task.max_steps"),
+            "{err}"
+        );
     }
 }

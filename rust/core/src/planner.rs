@@ -136,6 +136,11 @@ impl Planner {
         self.kind
     }
 
+    /// Length of the state observations it decides on.
+    pub fn obs_len(&self) -> usize {
+        self.task.obs_len()
+    }
+
     /// The action for the table in `obs`, or `None` when no action is valid.
     pub fn decide(&mut self, obs: &[f32]) -> Result<Option<usize>, PlannerError> {
         let expected = self.task.obs_len();

@@ -6,8 +6,8 @@ use forearm_push_core::config::{Config, PAPER_TOML};
 use pyo3::prelude::*;
 use std::path::PathBuf;
 
-/// A validated configuration: the embedded `paper.toml`, then an optional TOML file, then
-/// entries (`section` to dict, `section.key` or a bare key to a value) over it.
+/// A validated configuration: the embedded paper.toml, then an optional TOML file, then
+/// entries (section to dict, section.key or a bare key to a value) over it.
 #[pyclass(name = "Config", module = "forearm_push._core", frozen)]
 pub struct PyConfig {
     /// The core config.

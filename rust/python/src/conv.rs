@@ -1,18 +1,24 @@
 //! Conversions between Python / numpy values and core types, with errors naming the value.
 
+use crate::errors::ConfigError;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
-/// A Python value (bool, int, float, str, list, tuple, dict) as a TOML value.
+/// A Python value (bool, int, float, str, list, tuple, dict) as a TOML value; anything else,
+/// or an int beyond 64 bits, is a `ConfigError` naming the key.
 pub fn to_toml(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if value.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(value.extract()?));
     }
     if value.is_instance_of::<PyInt>() {
-        return Ok(toml::Value::Integer(value.extract()?));
+        return value.extract().map(toml::Value::Integer).map_err(|_| {
+            ConfigError::new_err(format!(
+                "config key `{key}` = {value} is out of range: integers must fit in 64 bits"
+            ))
+        });
     }
     if value.is_instance_of::<PyFloat>() {
         return Ok(toml::Value::Float(value.extract()?));
@@ -34,7 +40,7 @@ pub fn to_toml(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if value.hasattr("tolist")? {
         return to_toml(key, &value.call_method0("tolist")?);
     }
-    Err(PyValueError::new_err(format!(
+    Err(ConfigError::new_err(format!(
         "config key `{key}`: unsupported value {} of type {}",
         value.repr()?,
         value.get_type().name()?
@@ -46,7 +52,7 @@ fn dict_entries(dict: &Bound<'_, PyDict>) -> PyResult<Vec<(String, toml::Value)>
         .map(|(k, v)| {
             let key: String = k
                 .extract()
-                .map_err(|_| PyValueError::new_err(format!("config key {} is not a string", k)))?;
+                .map_err(|_| ConfigError::new_err(format!("config key {k} is not a string")))?;
             let value = to_toml(&key, &v)?;
             Ok((key, value))
         })
@@ -55,7 +61,7 @@ fn dict_entries(dict: &Bound<'_, PyDict>) -> PyResult<Vec<(String, toml::Value)>
 
 fn dict_to_toml(key: &str, dict: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
     let entries = dict_entries(dict)
-        .map_err(|e| PyValueError::new_err(format!("config section `{key}`: {e}")))?;
+        .map_err(|e| ConfigError::new_err(format!("config section `{key}`: {e}")))?;
     Ok(entries.into_iter().collect())
 }
 

@@ -15,13 +15,13 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Arc;
 
-/// An opaque snapshot of a task (scene, generator, counters) for `set_state`.
+/// An opaque snapshot of a task (scene, generator, counters) for set_state.
 #[pyclass(name = "TaskState", module = "forearm_push._core", frozen)]
 pub struct PyTaskState {
     state: TaskState,
 }
 
-/// One sorting task: the Rust side of `ForearmPushSortEnv`.
+/// One sorting task: the Rust side of ForearmPushSortEnv.
 #[pyclass(name = "SortCore", module = "forearm_push._core")]
 pub struct PySortCore {
     task: Task,
@@ -117,7 +117,7 @@ impl PySortCore {
         image(py, rgb, &self.frames)
     }
 
-    /// `frames` images of an action at `render()` size, the sweep animated, without
+    /// That many images of an action at render() size, the sweep animated, without
     /// changing the task; the last is the outcome.
     #[pyo3(signature = (action, frames=12))]
     fn animate<'py>(
@@ -142,8 +142,8 @@ impl PySortCore {
         image(py, rgb, &self.pixels)
     }
 
-    /// Pixel (column, row) of the world point (x, y) in `render()` frames, or in pixel
-    /// observations when `pixels` is true.
+    /// Pixel (column, row) of the world point (x, y) in render() frames, or in pixel
+    /// observations when pixels=True.
     #[pyo3(signature = (x, y, pixels=false))]
     fn to_pixel(&self, x: f64, y: f64, pixels: bool) -> (f64, f64) {
         let r = if pixels { &self.pixels } else { &self.frames };

@@ -1,5 +1,6 @@
 //! Core errors as Python exceptions: each failure kind has its own class, all `ValueError`s
-//! except a missing file, which is a `FileNotFoundError`.
+//! except a missing file, which is a `FileNotFoundError`. The classes live in module
+//! `forearm_push` (which re-exports them), so they display and pickle under that name.
 
 use forearm_push_core::config::ConfigError as CoreConfigError;
 use forearm_push_core::robot::timing::TimingError;
@@ -10,25 +11,25 @@ use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
 use pyo3::PyErr;
 
 create_exception!(
-    _core,
+    forearm_push,
     ConfigError,
     PyValueError,
-    "A config key is unknown, NaN or out of range."
+    "A config key is unknown, of the wrong type, NaN or out of range."
 );
 create_exception!(
-    _core,
+    forearm_push,
     UrdfError,
     PyValueError,
     "A URDF is malformed or breaks the UR5 model's assumptions."
 );
 create_exception!(
-    _core,
+    forearm_push,
     SceneError,
     PyValueError,
     "A given scene is invalid (overlap, NaN, shape, count)."
 );
 create_exception!(
-    _core,
+    forearm_push,
     InvalidActionError,
     PyValueError,
     "An action is outside the space, or masked under invalid_action = \"raise\"."

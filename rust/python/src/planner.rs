@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 
 /// A planner: "greedy", "time_aware_greedy", "pick_place" (random order),
-/// "pick_place_greedy", "random" or "lookahead" (with `depth` and `beam`).
+/// "pick_place_greedy", "random" or "lookahead" (with depth and beam).
 #[pyclass(name = "Planner", module = "forearm_push._core")]
 pub struct PyPlanner {
     /// One planner per worker thread; decisions are pure functions of (seed, observation).
@@ -56,6 +56,12 @@ impl PyPlanner {
             .map(|_| Planner::new(m.clone(), kind, seed).map_err(to_py))
             .collect::<PyResult<Vec<_>>>()?;
         Ok(PyPlanner { workers })
+    }
+
+    /// Length of the state observations it decides on.
+    #[getter]
+    fn obs_len(&self) -> usize {
+        self.workers[0].obs_len()
     }
 
     /// The action for one observation (0 when no action is valid).

@@ -48,7 +48,7 @@ impl PyUr5 {
 
 #[pymethods]
 impl PyUr5 {
-    /// The embedded UR5 (or the config's `robot.urdf`), timed by the config's `[timing]`.
+    /// The embedded UR5 (or the config's robot.urdf), timed by the config's [timing].
     #[new]
     #[pyo3(signature = (config=None))]
     fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
@@ -67,7 +67,7 @@ impl PyUr5 {
         PyUr5::build(robot, config.as_deref())
     }
 
-    /// Pose of `tool0` in `base_link` at joint angles `q`, as a (4, 4) array.
+    /// Pose of tool0 in base_link at joint angles q, as a (4, 4) array.
     fn fk<'py>(
         &self,
         py: Python<'py>,
@@ -91,7 +91,7 @@ impl PyUr5 {
         Ok(d)
     }
 
-    /// Every IK solution within joint limits for the (4, 4) pose `T`, as a (k, 6) array.
+    /// Every IK solution within joint limits for the (4, 4) pose T, as a (k, 6) array.
     #[allow(non_snake_case)]
     fn ik<'py>(
         &self,
@@ -104,7 +104,7 @@ impl PyUr5 {
         PyArray1::from_vec(py, flat).reshape([sols.len(), 6])
     }
 
-    /// The IK solution nearest `q_ref`, or None when `T` is unreachable.
+    /// The IK solution nearest q_ref, or None when T is unreachable.
     #[allow(non_snake_case)]
     fn ik_nearest<'py>(
         &self,
@@ -121,7 +121,7 @@ impl PyUr5 {
             .map(|q| PyArray1::from_slice(py, &q)))
     }
 
-    /// Duration of a synchronised joint move from `q_a` to `q_b` (s).
+    /// Duration of a synchronised joint move from q_a to q_b (s).
     fn move_time(
         &self,
         q_a: PyReadonlyArray1<'_, f64>,
@@ -146,8 +146,8 @@ impl PyUr5 {
         PyArray1::from_vec(py, flat).reshape([6, 2]).expect("6 x 2")
     }
 
-    /// Timing of picking the object at `p` and placing it at `q`: a dict with `feasible`,
-    /// and `duration` and `segments` (motion name, seconds) or the `reason` it is infeasible.
+    /// Timing of picking the object at p and placing it at q: a dict with 'feasible', then
+    /// 'duration' and 'segments' (motion name, seconds), or the 'reason' it is infeasible.
     fn pick_time<'py>(
         &self,
         py: Python<'py>,
@@ -160,7 +160,7 @@ impl PyUr5 {
         )
     }
 
-    /// Timing of a forearm sweep of the tool from `s` to `e`, as [`PyUr5::pick_time`].
+    /// Timing of a forearm sweep of the tool from s to e: a dict as pick_time returns.
     fn push_time<'py>(
         &self,
         py: Python<'py>,

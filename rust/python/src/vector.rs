@@ -50,7 +50,7 @@ fn rows<'py, T: numpy::Element + Copy>(
 
 #[pymethods]
 impl PyBatch {
-    /// `n_envs` tasks on `threads` threads (0: one per core); `autoreset` is
+    /// n_envs tasks on a pool of the given threads (0: one per core); autoreset is
     /// "next_step" (Gymnasium) or "same_step" (stable-baselines3).
     #[new]
     #[pyo3(signature = (config, n_envs, threads=0, autoreset="next_step"))]
@@ -81,7 +81,7 @@ impl PyBatch {
         })
     }
 
-    /// Resets every env; `seeds[i]` restarts env i's seed stream, None continues it.
+    /// Resets every env; seeds[i] restarts env i's seed stream, None continues it.
     fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<u64>>) -> PyResult<()> {
         let batch = &mut self.batch;
         py.detach(|| batch.reset(&seeds)).map_err(to_py)
@@ -141,7 +141,18 @@ impl PyBatch {
         Ok(d)
     }
 
-    /// Object centres of env `i`, (n_i, 2).
+    /// The info of a reset: each env's elapsed time and sorted count, (n,) arrays.
+    fn reset_info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let tasks = self.batch.tasks();
+        let elapsed: Vec<f64> = tasks.iter().map(|t| t.elapsed()).collect();
+        let sorted: Vec<u32> = tasks.iter().map(|t| t.sorted_count() as u32).collect();
+        let d = PyDict::new(py);
+        d.set_item("elapsed", PyArray1::from_vec(py, elapsed))?;
+        d.set_item("sorted", PyArray1::from_vec(py, sorted))?;
+        Ok(d)
+    }
+
+    /// Object centres of env i, (n_i, 2).
     fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let task = self
             .batch
@@ -151,7 +162,7 @@ impl PyBatch {
         Ok(crate::conv::points_array(py, &task.scene().positions))
     }
 
-    /// Pixel observations of the last call, (n, h, w, 3) uint8 (with `finals`, the images
+    /// Pixel observations of the last call, (n, h, w, 3) uint8 (with finals, the images
     /// that ended episodes in the last same-step step); None without pixel observations.
     #[pyo3(signature = (finals=false))]
     fn pixels<'py>(&self, py: Python<'py>, finals: bool) -> Option<Bound<'py, PyArray4<u8>>> {
@@ -167,7 +178,7 @@ impl PyBatch {
         )
     }
 
-    /// Every env's `render()` frame, (n, height, width, 3) uint8.
+    /// Every env's render() frame, (n, height, width, 3) uint8.
     fn render_frames<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray4<u8>> {
         let mut out = Vec::new();
         self.batch.render_frames(&mut self.frames, &mut out);
