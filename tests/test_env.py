@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -262,3 +265,119 @@ def test_config_file_overrides_the_default(tmp_path: object) -> None:
     slow.reset(options={"scene": scene})
     fast.reset(options={"scene": scene})
     assert slow.predict(0)["duration"] > fast.predict(0)["duration"]
+
+
+def test_unknown_reset_options_raise_naming_the_key(env: ForearmPushSortEnv) -> None:
+    env.reset(seed=0)
+    before = env.positions.copy()
+    with pytest.raises(
+        ValueError, match=r"unknown reset option 'scenes' \(known options: 'scene'\)"
+    ):
+        env.reset(options={"scenes": GOOD})
+    with pytest.raises(TypeError, match="options must be a dict"):
+        env.reset(options=[("scene", GOOD)])  # type: ignore[arg-type]
+    np.testing.assert_array_equal(env.positions, before)
+    env.step(0)
+    env.reset(options={"scene": GOOD})
+    np.testing.assert_allclose(env.positions, GOOD["positions"])
+
+
+def masked_steps(env: gym.Env) -> int:
+    """Steps until the episode ends, taking a masked action (pick of an empty slot) each
+    time, so nothing but the step limit ends it."""
+    env.reset(seed=0)
+    empty = env.unwrapped.slots - 1
+    for step in range(1, 1000):
+        _, _, terminated, truncated, _ = env.step(empty)
+        assert not terminated
+        if truncated:
+            return step
+    raise AssertionError("the episode never ended")
+
+
+def test_max_steps_sets_the_step_limit_through_gym_make() -> None:
+    few = {"n_objects": [3, 3]}
+    assert masked_steps(gym.make(ID, **few)) == 40
+    assert gym.make(ID).spec.max_episode_steps == 40
+    env = gym.make(ID, max_steps=60, **few)
+    assert masked_steps(env) == 60
+    assert env.spec.max_episode_steps == 60
+    # gym.make's own max_episode_steps adds a TimeLimit, which can only shorten episodes.
+    short = gym.make(ID, max_episode_steps=10, **few)
+    assert masked_steps(short) == 10 and short.spec.max_episode_steps == 10
+    # An env made again from the spec keeps the limit.
+    assert masked_steps(gym.make(env.spec)) == 60
+    stats = gym.wrappers.RecordEpisodeStatistics(gym.make(ID, max_steps=25, **few))
+    stats.reset(seed=0)
+    info: dict[str, Any] = {}
+    truncated = False
+    while not truncated:
+        _, _, _, truncated, info = stats.step(9)
+    assert info["episode"]["l"] == 25
+    vec = gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point", max_steps=60)
+    vec.reset(seed=0)
+    for step in range(1, 61):
+        _, _, terminated, truncated, _ = vec.step(np.full(2, 9))
+        assert not terminated.any() and truncated.all() == (step == 60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ID, max_steps=60).unwrapped, skip_render_check=True)
+
+
+def test_exceptions_live_in_forearm_push_and_pickle() -> None:
+    import pickle
+
+    for cls in (forearm_push.ConfigError, SceneError, InvalidActionError, forearm_push.UrdfError):
+        assert cls.__module__ == "forearm_push" and issubclass(cls, ValueError)
+        assert repr(cls) == f"<class 'forearm_push.{cls.__name__}'>"
+        again = pickle.loads(pickle.dumps(cls("message")))
+        assert type(again) is cls and str(again) == "message"
+
+
+@pytest.mark.parametrize(
+    ("nested", "dotted", "message"),
+    [
+        (
+            {"scene": {"n_objectz": 3}},
+            {"scene.n_objectz": 3},
+            "unknown config key `scene.n_objectz`",
+        ),
+        (
+            {"scnee": {"n_objects": [3, 3]}},
+            {"scnee.n_objects": [3, 3]},
+            "unknown config key `scnee.n_objects`",
+        ),
+        (
+            {"scene": {"n_objects": "x"}},
+            {"scene.n_objects": "x"},
+            'config key `scene.n_objects`: invalid type: string "x", expected an array of length 2',
+        ),
+        (
+            {"task": {"max_steps": 1.5}},
+            {"task.max_steps": 1.5},
+            "config key `task.max_steps`: invalid type: floating point `1.5`, expected usize",
+        ),
+        (
+            {"task": {"obs_mode": "pix"}},
+            {"task.obs_mode": "pix"},
+            "config key `task.obs_mode`: unknown variant `pix`, expected one of `state`, "
+            "`pixels`, `state+pixels`",
+        ),
+    ],
+)
+def test_config_errors_read_the_same_however_the_key_is_given(
+    nested: dict[str, Any], dotted: dict[str, Any], message: str, tmp_path: Path
+) -> None:
+    ((section, entries),) = nested.items()
+    ((key, value),) = entries.items()
+    path = tmp_path / "bad.toml"
+    path.write_text(f"[{section}]\n{key} = {json.dumps(value)}\n")
+    for make in (
+        lambda: gym.make(ID, config=nested),
+        lambda: gym.make(ID, config=dotted),
+        lambda: gym.make(ID, **dotted),
+        lambda: gym.make(ID, config=str(path)),
+    ):
+        with pytest.raises(forearm_push.ConfigError) as raised:
+            make()
+        assert str(raised.value) == message

@@ -110,3 +110,31 @@ def test_pixel_terminal_observations() -> None:
     terminal = infos[0]["terminal_observation"]
     assert terminal["pixels"].shape == (84, 84, 3) and terminal["state"].shape == (46,)
     assert not np.array_equal(terminal["pixels"], obs["pixels"][0])
+
+
+def test_missing_sb3_gives_the_install_hint(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+    import sys
+
+    monkeypatch.delitem(sys.modules, "forearm_push.sb3")
+    # None in sys.modules makes the import fail as if the package were not installed.
+    monkeypatch.setitem(sys.modules, "stable_baselines3.common.vec_env.base_vec_env", None)
+    with pytest.raises(ModuleNotFoundError, match=r'pip install "forearm_push\[sb3\]"'):
+        importlib.import_module("forearm_push.sb3")
+    monkeypatch.undo()
+    assert importlib.import_module("forearm_push.sb3").SortVecEnv is SortVecEnv
+
+
+def test_dummy_vec_env_flags_the_configured_step_limit() -> None:
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from forearm_push.registration import SORT_V0
+
+    env = DummyVecEnv([lambda: gym.make(SORT_V0, max_steps=5, n_objects=[3, 3])])
+    env.seed(0)
+    env.reset()
+    for step in range(1, 6):
+        _, _, dones, infos = env.step(np.array([9]))  # masked: only the limit ends it
+        assert dones[0] == (step == 5)
+    assert infos[0]["TimeLimit.truncated"]

@@ -178,3 +178,35 @@ def test_pixel_observations_and_tiled_render() -> None:
     assert grid.shape == (2 * 256, 2 * 256, 3)
     obs, *_ = env.step(np.zeros(3, dtype=np.int64))
     assert env.observation_space.contains(obs)
+
+
+def test_reset_info_is_the_single_envs_as_arrays_with_masks() -> None:
+    env = SortVectorEnv(3)
+    _, info = env.reset(seed=10)
+    singles = [gym.make(ID).unwrapped.reset(seed=10 + i)[1] for i in range(3)]
+    assert set(info) == {k for k in singles[0]} | {f"_{k}" for k in singles[0]}
+    for key in singles[0]:
+        assert info[key].tolist() == [s[key] for s in singles], key
+        assert info[f"_{key}"].all(), key
+    assert env.metadata["render_fps"] == gym.make(ID).metadata["render_fps"] == 12
+
+
+def test_autoreset_step_reports_the_reset_keys() -> None:
+    env = SortVectorEnv(2, n_objects=[3, 3])
+    env.reset(seed=1)
+    for step in range(3):
+        env.step(np.array([step, 1]))  # env 0 picks all three; env 1 keeps going
+    _, _, _, _, info = env.step(np.array([0, 2]))
+    assert info["_duration"].tolist() == [False, True], "env 0 only reset"
+    for key in ("elapsed", "sorted", "is_success", "termination"):
+        assert info[f"_{key}"].all(), key
+    assert info["elapsed"][0] == 0.0 and info["sorted"][0] == 0
+    assert not info["is_success"][0] and info["termination"][0] is None
+
+
+def test_unknown_reset_options_raise() -> None:
+    env = SortVectorEnv(2)
+    with pytest.raises(ValueError, match=r"unknown reset option 'scene' \(known options: none\)"):
+        env.reset(seed=0, options={"scene": {}})
+    env.reset(seed=0, options={})
+    env.step(np.array([0, 0]))

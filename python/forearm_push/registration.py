@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import tomllib
-
 import gymnasium as gym
-
-from forearm_push._core import Config
 
 SORT_V0 = "forearm_push/Sort-v0"
 
@@ -15,10 +11,11 @@ def register_envs() -> None:
     """Register ``forearm_push/Sort-v0`` (idempotent)."""
     if SORT_V0 in gym.registry:
         return
-    max_steps = tomllib.loads(Config.paper_toml())["task"]["max_steps"]
+    # No max_episode_steps: the env truncates at its own task.max_steps, so a config or an
+    # override that changes it is obeyed (a registered TimeLimit would cut episodes at its
+    # fixed limit); the env's spec reports the limit.
     gym.register(
         id=SORT_V0,
         entry_point="forearm_push.envs.sort:ForearmPushSortEnv",
         vector_entry_point="forearm_push.vector:SortVectorEnv",
-        max_episode_steps=max_steps,
     )

@@ -1,5 +1,5 @@
 """The Rust batch env as a stable-baselines3 ``VecEnv`` (needs ``pip install
-forearm_push[sb3]``): same-step autoreset, ``terminal_observation`` and
+"forearm_push[sb3]"``): same-step autoreset, ``terminal_observation`` and
 ``TimeLimit.truncated`` in the infos, and ``env_method("action_masks")`` answered from the
 batch's mask buffer, so sb3-contrib's MaskablePPO trains on it unchanged."""
 
@@ -11,12 +11,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env.base_vec_env import (
-    VecEnv,
-    VecEnvIndices,
-    VecEnvObs,
-    VecEnvStepReturn,
-)
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import (
+        VecEnv,
+        VecEnvIndices,
+        VecEnvObs,
+        VecEnvStepReturn,
+    )
+except ImportError as e:
+    raise ModuleNotFoundError(
+        f'forearm_push.sb3 needs stable-baselines3 ({e}): pip install "forearm_push[sb3]"',
+        name=e.name,
+    ) from e
 
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, load_config
@@ -42,6 +49,7 @@ class SortVecEnv(VecEnv):
         self.config = load_config(config, **overrides)
         self._batch = Batch(self.config, int(num_envs), threads, "same_step")
         self._prototype = ForearmPushSortEnv(self.config)
+        self.obs_mode = self._prototype.obs_mode
         self._attrs: list[dict[str, Any]] = [{"render_mode": None} for _ in range(num_envs)]
         self._actions: NDArray[np.int64] | None = None
         self._started = False
@@ -54,7 +62,7 @@ class SortVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._started = True
-        return batch_obs(self._batch, self._prototype.obs_mode)
+        return batch_obs(self._batch, self.obs_mode)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = check_actions(
@@ -71,7 +79,7 @@ class SortVecEnv(VecEnv):
         rewards, terminated, truncated = self._batch.results()
         raw = self._batch.info()
         dones = terminated | truncated
-        mode = self._prototype.obs_mode
+        mode = self.obs_mode
         final = batch_obs(self._batch, mode, finals=True) if dones.any() else None
         infos: list[dict[str, Any]] = []
         for i in range(self.num_envs):

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, config_dict, load_config
-from forearm_push.envs.sort import ForearmPushSortEnv, stream_seed
+from forearm_push.envs.sort import ForearmPushSortEnv, check_options, stream_seed
 
 TERMINATIONS = np.array([None, "success", "fallen", "stuck"], dtype=object)
 
@@ -28,6 +28,8 @@ INFO_KEYS = (
     "sorted",
     "is_success",
 )
+#: The keys of a reset's info, as the single env's ``reset`` gives them.
+RESET_INFO_KEYS = ("elapsed", "sorted", "is_success", "termination")
 
 
 def seed_streams(seed: int | list[int | None] | None, n: int, first: bool) -> list[int | None]:
@@ -91,14 +93,18 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
 
     NEXT_STEP autoreset: the step after an episode ends starts the next one (its action is
     ignored, its reward 0, and every action is valid in that step's mask). ``infos`` are
-    dicts of arrays with ``_key`` masks. ``reset(seed=s)`` seeds env i with ``s + i``,
-    giving exactly the episodes of single envs reset with those seeds.
+    dicts of arrays with ``_key`` masks, as Gymnasium's vector envs give them: ``reset``
+    reports each env's ``elapsed``, ``sorted``, ``is_success`` and ``termination`` (the single
+    env's reset info), a step every key of the single env's step info, and an autoreset
+    step, for the envs it reset, only the reset's keys. ``reset(seed=s)`` seeds env i with
+    ``s + i``, giving exactly the episodes of single envs reset with those seeds. ``reset``
+    takes no options.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012
         "autoreset_mode": AutoresetMode.NEXT_STEP,
         "render_modes": ["rgb_array"],
-        "render_fps": 4,
+        "render_fps": ForearmPushSortEnv.metadata["render_fps"],
     }
 
     def __init__(
@@ -138,12 +144,20 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         seed: int | list[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        if options:
-            raise ValueError(f"options are not supported by the vector env, got {options!r}")
+        check_options(options, ())
         super().reset(seed=int(seed) if isinstance(seed, int | np.integer) else None)
         self._batch.reset(seed_streams(seed, self.num_envs, first=not self._started))
         self._started = True
-        return batch_obs(self._batch, self.obs_mode), {}
+        raw = self._batch.reset_info()
+        # A reset always starts a running episode (the core rejects finished tables).
+        raw["is_success"] = np.zeros(self.num_envs, dtype=bool)
+        raw["termination"] = TERMINATIONS[np.zeros(self.num_envs, dtype=np.int64)]
+        every = np.ones(self.num_envs, dtype=bool)
+        infos = {}
+        for key in RESET_INFO_KEYS:
+            infos[key] = raw[key]
+            infos[f"_{key}"] = every
+        return batch_obs(self._batch, self.obs_mode), infos
 
     def step(
         self, actions: Any
@@ -160,11 +174,13 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         rewards, terminated, truncated = self._batch.results()
         raw = self._batch.info()
         stepped = ~raw["reset"]
+        every = np.ones(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
         raw["termination"] = TERMINATIONS[raw["status"]]
         for key in INFO_KEYS:
             infos[key] = raw[key]
-            infos[f"_{key}"] = stepped
+            # An autoreset env reports its reset's info, the keys of RESET_INFO_KEYS.
+            infos[f"_{key}"] = every if key in RESET_INFO_KEYS else stepped
         return batch_obs(self._batch, self.obs_mode), rewards, terminated, truncated, infos
 
     def render(self) -> NDArray[np.uint8] | None:

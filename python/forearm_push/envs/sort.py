@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterable, Mapping
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
 from forearm_push._core import SceneError, SortCore, TaskState
 from forearm_push.config import ConfigLike, config_dict, load_config
 
 ObsType = NDArray[np.float32] | NDArray[np.uint8] | dict[str, NDArray[Any]]
+
+#: The keys ``reset(options=...)`` understands.
+RESET_OPTIONS = ("scene",)
 
 
 class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
@@ -89,14 +95,18 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     apart. ``reset(options={"scene": {"positions": (n, 2), "colors": (n,), "goals": (2, 2)}})``
     starts from exactly that table instead (colours 0 red, 1 blue; validated: overlaps, NaN,
     shapes and slot counts raise ``SceneError``, and so does a table already sorted or on
-    which no action is valid).
+    which no action is valid). ``"scene"`` is the only option: another key raises
+    ``ValueError`` naming it.
 
     ## Episode End
 
     1. Termination: every object is inside its goal region (``info["is_success"]``).
     2. Termination: an object left the table (``info["termination"] == "fallen"``).
     3. Termination: objects remain unsorted but no action is valid (``"stuck"``).
-    4. Truncation: ``task.max_steps`` steps (default 40).
+    4. Truncation: ``task.max_steps`` steps (default 40). The env truncates by itself, so
+       ``gym.make`` adds no ``TimeLimit`` and ``gym.make(id, max_steps=K)`` runs K steps;
+       ``spec.max_episode_steps`` reports ``task.max_steps``. A ``max_episode_steps`` given
+       to ``gym.make`` adds a ``TimeLimit``, which can only shorten episodes.
 
     ## Arguments
 
@@ -136,6 +146,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -164,19 +175,33 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
             "state+pixels": spaces.Dict({"state": state_space, "pixels": pixel_space}),
         }[self.obs_mode]
         self._goal_radius = float(cfg["scene"]["goal_radius"])
+        self.max_steps: int = cfg["task"]["max_steps"]
         self._started = False
         self._window: Any = None
+
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        """The spec ``gym.make`` recorded. The env truncates by itself at ``task.max_steps``
+        (it is registered without ``max_episode_steps``), so that is the step limit the spec
+        reports."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        if spec is not None and spec.max_episode_steps is None:
+            spec = dataclasses.replace(spec, max_episode_steps=self.max_steps)
+        self._spec = spec
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[ObsType, dict[str, Any]]:
+        scene = check_options(options, RESET_OPTIONS).get("scene")
         super().reset(seed=seed)
         # The core's seed stream starts from np_random on a seeded (or the first) reset and
         # runs on by itself after that, so the batch env can replay it exactly.
         stream = None
         if seed is not None or not self._started:
             stream = stream_seed(self.np_random)
-        scene = (options or {}).get("scene")
         if scene is None:
             self._core.reset(stream)
         else:
@@ -315,6 +340,21 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
             "is_success": self._core.termination == "success",
             "termination": self._core.termination,
         }
+
+
+def check_options(options: Mapping[str, Any] | None, known: Iterable[str]) -> dict[str, Any]:
+    """``options`` as a dict, or a ``ValueError`` naming its first unknown key and the known
+    ones (a typo would otherwise be ignored)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"options must be a dict, not {type(options).__name__}")
+    known = list(known)
+    for key in options:
+        if key not in known:
+            listed = ", ".join(repr(k) for k in known) if known else "none"
+            raise ValueError(f"unknown reset option {key!r} (known options: {listed})")
+    return dict(options)
 
 
 def stream_seed(np_random: np.random.Generator) -> int:
