@@ -123,7 +123,7 @@ def test_planners_read_the_goal_relative_layout_alike() -> None:
     obs_r = np.stack([gym.make(ID, **relative).reset(seed=s)[0] for s in range(8)])
     decided, _ = GreedyPolicy().predict(obs_a)
     assert GreedyPolicy(relative).predict(obs_r)[0].tolist() == decided.tolist()
-    with pytest.raises(ValueError, match="entries"):
+    with pytest.raises(ValueError, match=r"state observation, \(86,\) or \(batch, 86\)"):
         GreedyPolicy(relative).predict(obs_a)
 
 
@@ -146,5 +146,62 @@ def test_bad_policy_arguments_raise() -> None:
         PickPlacePolicy(order="sideways")
     with pytest.raises(ValueError, match="depth"):
         LookaheadPolicy(depth=0)
-    with pytest.raises(ValueError, match="entries"):
+    with pytest.raises(ValueError, match=r"state observation.*float32 of shape \(7,\)"):
         GreedyPolicy().predict(np.zeros(7, dtype=np.float32))
+    obs = np.zeros(46, dtype=np.float32)
+    obs[0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        GreedyPolicy().predict(obs)
+
+
+def test_policies_take_an_env_wrapped_or_not() -> None:
+    relative = gym.make(ID, state_layout="goal_relative", n_objects=[5, 5])
+    obs, _ = relative.reset(seed=3)
+    expected, _ = GreedyPolicy(config={"state_layout": "goal_relative"}).predict(obs)
+    wrapped = gym.wrappers.RecordEpisodeStatistics(relative)
+    vector = gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point",
+                          state_layout="goal_relative", n_objects=[5, 5])  # fmt: skip
+    for env in (relative, relative.unwrapped, wrapped, vector):
+        policy = GreedyPolicy(env)
+        assert policy.config == relative.unwrapped.config
+        assert policy.predict(obs)[0] == expected
+    assert LookaheadPolicy(relative, depth=1, beam=2).predict(obs)[0] >= 0
+    assert PickPlacePolicy(relative, order="greedy").predict(obs)[0] < relative.unwrapped.slots
+    with pytest.raises(TypeError, match="not both"):
+        GreedyPolicy(relative, config={"state_layout": "goal_relative"})
+    with pytest.raises(TypeError, match="forearm_push env"):
+        GreedyPolicy(gym.make("CartPole-v1"))
+
+
+@pytest.mark.parametrize("obs_mode", ["pixels", "state+pixels"])
+def test_policies_say_they_need_the_state_observation(obs_mode: str) -> None:
+    env = gym.make(ID, obs_mode=obs_mode)
+    with pytest.raises(ValueError, match="plans on the state observation.*obs_mode='state'"):
+        GreedyPolicy(env)
+    obs, _ = env.reset(seed=0)
+    policy = GreedyPolicy(config={"obs_mode": obs_mode})
+    if obs_mode == "pixels":
+        with pytest.raises(ValueError, match=r"state observation.*uint8.*\(84, 84, 3\).*pixel"):
+            policy.predict(obs)
+        with pytest.raises(ValueError, match="pixel"):
+            policy.predict(np.stack([obs, obs]))
+    else:
+        with pytest.raises(TypeError, match=r"not a dict.*observation\['state'\]"):
+            policy.predict(obs)
+        assert policy.predict(obs["state"])[0] == GreedyPolicy().predict(obs["state"])[0]
+    for bad in (np.zeros(45, np.float32), np.zeros((2, 47)), np.array(["a"] * 46)):
+        with pytest.raises(ValueError, match=r"state observation, \(46,\) or \(batch, 46\)"):
+            policy.predict(bad)
+
+
+def test_policies_pickle_and_decide_alike() -> None:
+    import copy
+    import pickle
+
+    env = gym.make(ID)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(6)])
+    for policy in (GreedyPolicy(env), PickPlacePolicy(seed=4), LookaheadPolicy(depth=1, beam=2),
+                   RandomPolicy(seed=9)):  # fmt: skip
+        for again in (pickle.loads(pickle.dumps(policy)), copy.deepcopy(policy)):
+            assert type(again) is type(policy) and again.config == policy.config
+            assert again.predict(obs)[0].tolist() == policy.predict(obs)[0].tolist()

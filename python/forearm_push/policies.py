@@ -1,31 +1,72 @@
 """Planners shipped as policies, with stable-baselines3's ``predict`` signature.
 
 Each policy rebuilds the table from the observation alone, so it works through any wrapper,
-on one observation or a batch; the decisions run in Rust (a batch in parallel).
+on one observation or a batch; the decisions run in Rust (a batch in parallel). A policy is
+built for an env (``GreedyPolicy(env)``, wrapped or not, single or vectorized) or a config
+(``GreedyPolicy(config="my.toml")``), and plans on the state observation (``obs_mode =
+"state"``).
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from forearm_push._core import Planner
+from forearm_push._core import Config, Planner
 from forearm_push.config import ConfigLike, load_config
+
+
+def planning_config(env: Any, config: ConfigLike, policy: str) -> Config:
+    """The config a policy plans with: that of ``env`` (anything whose ``unwrapped`` holds a
+    forearm_push ``config``: an env, wrapped or not, or a vector env), or ``config``; ``env``
+    may also be a config itself. Raises ``ValueError`` when the env's observations are not the
+    state vector, and ``TypeError`` on something that is neither an env nor a config."""
+    if env is None or isinstance(env, Config | str | os.PathLike | Mapping):
+        if env is not None and config is not None:
+            raise TypeError(f"{policy}: give a config positionally or as config=, not both")
+        return load_config(config if env is None else env)
+    if config is not None:
+        raise TypeError(f"{policy}: give an env or a config, not both")
+    base = getattr(env, "unwrapped", env)
+    env_config = getattr(base, "config", None)
+    if not isinstance(env_config, Config):
+        raise TypeError(
+            f"{policy} takes a forearm_push env (wrapped or not) or a config, "
+            f"not {type(env).__name__}"
+        )
+    obs_mode = getattr(base, "obs_mode", "state")
+    if obs_mode != "state":
+        raise ValueError(
+            f"{policy} plans on the state observation, but this env's observations are "
+            f"obs_mode={obs_mode!r}: make the env with obs_mode='state'"
+        )
+    return env_config
 
 
 class PlannerPolicy:
     """A core planner as a policy: ``predict(observation, state, episode_start,
     deterministic) -> (actions, state)``. Random choices are a pure function of ``seed`` and
-    the observation, so single and batched calls agree. ``config`` must match the env's
-    (the slots, the robot, the timing and the physics the planner predicts with)."""
+    the observation, so single and batched calls agree. ``env`` (or ``config``) sets the
+    slots, robot, timing and physics the planner predicts with, which must be the env's.
+    Policies pickle (as their config, kind, seed and arguments)."""
 
     kind: str = ""
 
-    def __init__(self, config: ConfigLike = None, seed: int = 0, **planner_args: int) -> None:
-        self.config = load_config(config)
+    def __init__(
+        self,
+        env: Any = None,
+        seed: int = 0,
+        *,
+        config: ConfigLike = None,
+        **planner_args: int,
+    ) -> None:
+        self.config = planning_config(env, config, type(self).__name__)
         self.seed = seed
+        self._planner_args = planner_args
         self._planner = Planner(self.config, self.kind, seed, **planner_args)
 
     def predict(
@@ -35,12 +76,40 @@ class PlannerPolicy:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.int64], Any]:
-        obs = np.ascontiguousarray(observation, dtype=np.float32)
+        """The action for one state observation ``(obs_len,)``, or the actions for a batch
+        ``(B, obs_len)``. A dict or pixel observation raises ``TypeError`` or ``ValueError``
+        saying the planners need the state observation."""
+        obs = self._state_observation(observation)
         if obs.ndim == 1:
             return np.asarray(self._planner.decide(obs), dtype=np.int64), state
-        if obs.ndim == 2:
-            return self._planner.decide_batch(obs), state
-        raise ValueError(f"observation must have 1 or 2 dimensions, got shape {obs.shape}")
+        return self._planner.decide_batch(obs), state
+
+    def _state_observation(self, observation: Any) -> NDArray[np.float32]:
+        name, length = type(self).__name__, self._planner.obs_len
+        if isinstance(observation, Mapping):
+            raise TypeError(
+                f"{name} plans on the state observation, not a dict (keys "
+                f"{sorted(observation)}): pass observation['state'] of a 'state+pixels' env"
+            )
+        obs = np.asarray(observation)
+        if obs.dtype.kind in "fiu" and obs.ndim in (1, 2) and obs.shape[-1] == length:
+            return np.ascontiguousarray(obs, dtype=np.float32)
+        hint = ""
+        if obs.ndim >= 3 or obs.dtype == np.uint8:
+            hint = " (a pixel observation? make the env with obs_mode='state')"
+        raise ValueError(
+            f"{name} plans on the state observation, ({length},) or (batch, {length}) floats, "
+            f"got {obs.dtype} of shape {obs.shape}{hint}"
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_planner"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._planner = Planner(self.config, self.kind, self.seed, **self._planner_args)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(seed={self.seed})"
@@ -69,12 +138,14 @@ class PickPlacePolicy(PlannerPolicy):
     """Pick&place only: ``order="random"`` (the paper's baseline) or ``"greedy"`` (the pick
     that lowers the heuristic most)."""
 
-    def __init__(self, config: ConfigLike = None, seed: int = 0, order: str = "random") -> None:
+    def __init__(
+        self, env: Any = None, seed: int = 0, order: str = "random", *, config: ConfigLike = None
+    ) -> None:
         if order not in ("random", "greedy"):
             raise ValueError(f"order must be 'random' or 'greedy', not {order!r}")
         self.kind = "pick_place" if order == "random" else "pick_place_greedy"
         self.order = order
-        super().__init__(config, seed)
+        super().__init__(env, seed, config=config)
 
 
 class LookaheadPolicy(PlannerPolicy):
@@ -84,12 +155,18 @@ class LookaheadPolicy(PlannerPolicy):
     kind = "lookahead"
 
     def __init__(
-        self, depth: int = 2, beam: int = 4, config: ConfigLike = None, seed: int = 0
+        self,
+        env: Any = None,
+        depth: int = 2,
+        beam: int = 4,
+        seed: int = 0,
+        *,
+        config: ConfigLike = None,
     ) -> None:
         if depth < 1 or beam < 1:
             raise ValueError(f"depth and beam must be at least 1, got depth={depth}, beam={beam}")
         self.depth, self.beam = depth, beam
-        super().__init__(config, seed, depth=depth, beam=beam)
+        super().__init__(env, seed, config=config, depth=depth, beam=beam)
 
 
 NAMES = (
@@ -102,11 +179,11 @@ def make_policy(
 ) -> PlannerPolicy:
     """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's."""
     if name == "pick_place":
-        return PickPlacePolicy(config, seed=seed, order="random")
+        return PickPlacePolicy(config=config, seed=seed, order="random")
     if name == "pick_place_greedy":
-        return PickPlacePolicy(config, seed=seed, order="greedy")
+        return PickPlacePolicy(config=config, seed=seed, order="greedy")
     if name == "lookahead":
-        return LookaheadPolicy(depth, beam, config, seed=seed)
+        return LookaheadPolicy(depth=depth, beam=beam, config=config, seed=seed)
     classes: dict[str, type[PlannerPolicy]] = {
         "greedy": GreedyPolicy,
         "time_aware_greedy": TimeAwareGreedyPolicy,
@@ -114,4 +191,4 @@ def make_policy(
     }
     if name not in classes:
         raise ValueError(f"unknown policy {name!r}: one of {list(NAMES)}")
-    return classes[name](config, seed=seed)
+    return classes[name](config=config, seed=seed)
