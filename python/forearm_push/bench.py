@@ -110,6 +110,22 @@ def greedy(n: int, batch: int, seconds: float) -> tuple[float, float]:
     return single, batched
 
 
+#: The printed table, one measurement per row and one object count per column, so it
+#: fits 80 columns: (label, key, format).
+TABLE_ROWS = (
+    ("single env, steps/s", "single_env_steps_per_s", "{:.0f}"),
+    ("batch, 1 thread, steps/s", "batch_1_thread_steps_per_s", "{:.0f}"),
+    ("batch, 2 threads, steps/s", "batch_2_threads_steps_per_s", "{:.0f}"),
+    ("  2 threads / 1 thread", "thread_scaling", "{:.2f}x"),
+    ("batch, 2 threads, pixels, steps/s", "batch_2_threads_pixels_steps_per_s", "{:.0f}"),
+    ("  pixels / state", "pixels_vs_state", "{:.2f}x"),
+    ("AsyncVectorEnv, 2 workers, steps/s", "async_2_workers_steps_per_s", "{:.0f}"),
+    ("  batch / AsyncVectorEnv", "batch_vs_async", "{:.2f}x"),
+    ("greedy decisions/s", "greedy_decisions_per_s", "{:.0f}"),
+    ("greedy decisions/s, batched", "greedy_batched_decisions_per_s", "{:.0f}"),
+)
+
+
 def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None) -> dict[str, Any]:
     """Measure, print a table, optionally write JSON."""
     rows = []
@@ -133,26 +149,12 @@ def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None
     for r in rows:
         r["batch_vs_async"] = r["batch_2_threads_steps_per_s"] / r["async_2_workers_steps_per_s"]
     result = {"num_envs": num_envs, "rows": rows, "overheads": overheads(seconds)}
-    table = Table(title=f"steps/s (random valid actions), batch of {num_envs} envs")
-    columns = [
-        ("n", "n"),
-        ("single", "single_env_steps_per_s"),
-        ("batch 1T", "batch_1_thread_steps_per_s"),
-        ("batch 2T", "batch_2_threads_steps_per_s"),
-        ("2T/1T", "thread_scaling"),
-        ("2T pixels", "batch_2_threads_pixels_steps_per_s"),
-        ("pixels/state", "pixels_vs_state"),
-        ("async 2W", "async_2_workers_steps_per_s"),
-        ("batch/async", "batch_vs_async"),
-        ("greedy/s", "greedy_decisions_per_s"),
-        ("greedy batched/s", "greedy_batched_decisions_per_s"),
-    ]
-    for title, _ in columns:
-        table.add_column(title, justify="right")
+    table = Table(title=f"random valid actions, batch of {num_envs} envs")
+    table.add_column("what")
     for r in rows:
-        table.add_row(
-            *(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for _, k in columns)
-        )
+        table.add_column(f"n = {r['n']}", justify="right")
+    for label, key, form in TABLE_ROWS:
+        table.add_row(label, *(form.format(r[key]) for r in rows))
     console = Console()
     console.print(table)
     for k, v in result["overheads"].items():

@@ -1,17 +1,127 @@
-"""The ``forearm-push`` command line."""
+"""The ``forearm-push`` command line.
+
+A user error (a bad value, a missing file, a bad config, an unsupported output format)
+prints one line, ``forearm-push: error: ...``, and exits with code 2; a traceback means a bug.
+"""
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import os
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
 
 import gymnasium as gym
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from forearm_push import ConfigError, SceneError, UrdfError, __version__, video
+from forearm_push import experiment as exp
 from forearm_push.policies import NAMES
 from forearm_push.registration import SORT_V0
+
+PROG = "forearm-push"
+DESCRIPTION = (
+    "The tabletop sorting task of Cosgun et al., 'Embracing Contact: Pushing Multiple "
+    "Objects with Robot's Forearm', as a Gymnasium environment with a Rust core: run an "
+    "episode, the paper's experiment, the throughput benchmark, or render an episode."
+)
+
+#: What a user can get wrong; anything else raised is a bug and keeps its traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    ConfigError,
+    SceneError,
+    UrdfError,
+    exp.SettingsError,
+    FileNotFoundError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+    gym.error.DependencyNotInstalled,
+)
+
+
+class Parser(argparse.ArgumentParser):
+    """Argparse with the one-line error format of the whole command."""
+
+    def error(self, message: str) -> NoReturn:
+        fail(f"{message} (see {self.prog} --help)")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default, unless it has none worth showing (None, a flag's False):
+    those options say in their help what applies instead."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def fail(message: str) -> NoReturn:
+    """Print ``forearm-push: error: message`` and exit with code 2."""
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def checked(convert: Callable[[str], Any], rule: str) -> Callable[[str], Any]:
+    """An argparse type: ``convert``, and ``rule`` in the error when it raises."""
+
+    def parse(text: str) -> Any:
+        try:
+            return convert(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {rule}") from None
+
+    parse.__name__ = rule
+    return parse
+
+
+def _at_least(low: int) -> Callable[[str], int]:
+    def convert(text: str) -> int:
+        value = int(text)
+        if value < low:
+            raise ValueError(text)
+        return value
+
+    return convert
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise ValueError(text)
+    return value
+
+
+def _existing_file(text: str) -> str:
+    if not os.path.isfile(text):
+        raise argparse.ArgumentTypeError(f"no such file: {text!r}")
+    return text
+
+
+def _video_path(text: str) -> str:
+    try:
+        video.check_path(Path(text))
+    except (ValueError, gym.error.DependencyNotInstalled) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _json_path(text: str) -> str:
+    parent = Path(text).parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"no such directory: {str(parent)!r}")
+    return text
+
+
+POSITIVE = checked(_at_least(1), "a positive integer")
+NON_NEGATIVE = checked(_at_least(0), "a non-negative integer")
+POSITIVE_FLOAT = checked(_positive_float, "a positive number")
+CONFIG_HELP = "env config TOML holding the keys that differ from configs/paper.toml"
 
 
 def demo(seed: int, n_objects: int | None, config: str | None) -> int:
@@ -49,12 +159,10 @@ def demo(seed: int, n_objects: int | None, config: str | None) -> int:
 
 def experiment(args: argparse.Namespace) -> int:
     """Run the experiment with settings from a file, the defaults, and the flags."""
-    from forearm_push import experiment as exp
-
     settings = exp.Settings.from_toml(args.settings) if args.settings else exp.Settings()
     if args.paper_scale:
         settings.scenes = exp.PAPER_SCALE_SCENES
-        settings.out = "results/paper_scale"
+        settings.out = exp.PAPER_SCALE_OUT
     for name in ("scenes", "n_min", "n_max", "methods", "workers", "out", "config"):
         value = getattr(args, name)
         if value is not None:
@@ -63,47 +171,96 @@ def experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``forearm-push`` and ``python -m forearm_push``."""
-    parser = argparse.ArgumentParser(prog="forearm-push", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p_demo = sub.add_parser("demo", help="one episode of random valid actions, step by step")
-    p_demo.add_argument("--seed", type=int, default=0)
-    p_demo.add_argument("--n-objects", type=int, default=None)
-    p_demo.add_argument("--config", default=None, help="TOML file of keys that differ")
-    p_exp = sub.add_parser(
-        "experiment", help="the paper's experiment: every method on the same scenes, n = 3..10"
+def parser() -> Parser:
+    """The argument parser of ``forearm-push``."""
+    top = Parser(prog=PROG, description=DESCRIPTION, formatter_class=HelpFormatter)
+    top.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, help: str) -> Parser:
+        p: Parser = sub.add_parser(name, help=help, description=help, formatter_class=HelpFormatter)
+        return p
+
+    p_demo = command("demo", "one episode of random valid actions, printed step by step")
+    p_demo.add_argument("--seed", type=NON_NEGATIVE, default=0, help="scene seed")
+    p_demo.add_argument(
+        "--n-objects", type=POSITIVE, default=None, help="objects (default: the config's)"
+    )
+    p_demo.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+
+    p_exp = command(
+        "experiment", "the paper's experiment: every method on the same scenes, n = 3..10"
     )
     p_exp.add_argument(
         "--settings",
+        type=_existing_file,
         default=None,
-        help="experiment TOML (default: configs/experiments/default.toml)",
+        help="experiment TOML (default: the settings of configs/experiments/default.toml)",
     )
-    p_exp.add_argument("--paper-scale", action="store_true", help="100 scenes per object count")
-    p_exp.add_argument("--scenes", type=int, default=None, help="scenes per object count")
-    p_exp.add_argument("--n-min", type=int, default=None)
-    p_exp.add_argument("--n-max", type=int, default=None)
-    p_exp.add_argument("--methods", nargs="+", default=None, choices=NAMES)
-    p_exp.add_argument("--workers", type=int, default=None, help="processes (0: one per core)")
-    p_exp.add_argument("--out", default=None, help="output folder")
-    p_exp.add_argument("--config", default=None, help="env config TOML of keys that differ")
-    p_exp.add_argument("--no-progress", action="store_true")
-    p_bench = sub.add_parser("bench", help="rollout and planner throughput")
-    p_bench.add_argument("--counts", type=int, nargs="+", default=[3, 6, 10])
-    p_bench.add_argument("--num-envs", type=int, default=64)
-    p_bench.add_argument("--seconds", type=float, default=2.0, help="per measurement")
-    p_bench.add_argument("--json", default=None, help="write the numbers here")
-    p_render = sub.add_parser("render", help="an animation of one episode, sweeps animated")
-    p_render.add_argument("--policy", default="greedy", choices=NAMES)
-    p_render.add_argument("--seed", type=int, default=0)
-    p_render.add_argument("--n-objects", type=int, default=None)
-    p_render.add_argument("--out", default="episode.gif", help=".gif, or .mp4 with imageio")
-    p_render.add_argument("--fps", type=float, default=12.0)
-    p_render.add_argument("--config", default=None, help="TOML file of keys that differ")
-    args = parser.parse_args(argv)
-    if args.command == "render":
-        from forearm_push import video
+    p_exp.add_argument(
+        "--paper-scale",
+        action="store_true",
+        help=f"{exp.PAPER_SCALE_SCENES} scenes per object count, written to {exp.PAPER_SCALE_OUT}",
+    )
+    p_exp.add_argument(
+        "--scenes",
+        type=POSITIVE,
+        default=None,
+        help=f"scenes per object count (default: {exp.Settings.scenes})",
+    )
+    p_exp.add_argument(
+        "--n-min",
+        type=POSITIVE,
+        default=None,
+        help=f"fewest objects (default: {exp.Settings.n_min})",
+    )
+    p_exp.add_argument(
+        "--n-max", type=POSITIVE, default=None, help=f"most objects (default: {exp.Settings.n_max})"
+    )
+    p_exp.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        choices=NAMES,
+        metavar="METHOD",
+        help=f"methods to run, of {', '.join(NAMES)} (default: {' '.join(exp.METHODS)})",
+    )
+    p_exp.add_argument(
+        "--workers", type=NON_NEGATIVE, default=None, help="processes (default: 0, one per core)"
+    )
+    p_exp.add_argument("--out", default=None, help=f"output folder (default: {exp.Settings.out})")
+    p_exp.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+    p_exp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p_bench = command("bench", "rollout and planner throughput")
+    p_bench.add_argument(
+        "--counts", type=POSITIVE, nargs="+", default=[3, 6, 10], help="object counts"
+    )
+    p_bench.add_argument("--num-envs", type=POSITIVE, default=64, help="envs in the batch")
+    p_bench.add_argument(
+        "--seconds", type=POSITIVE_FLOAT, default=2.0, help="seconds per measurement"
+    )
+    p_bench.add_argument(
+        "--json", type=_json_path, default=None, help="also write the numbers here"
+    )
+
+    p_render = command("render", "an animation of one episode, sweeps animated")
+    p_render.add_argument("--policy", default="greedy", choices=NAMES, help="the policy to run")
+    p_render.add_argument("--seed", type=NON_NEGATIVE, default=0, help="scene seed")
+    p_render.add_argument(
+        "--n-objects", type=POSITIVE, default=None, help="objects (default: the config's)"
+    )
+    p_render.add_argument(
+        "--out", type=_video_path, default="episode.gif", help=".gif, or .mp4 with imageio"
+    )
+    p_render.add_argument("--fps", type=POSITIVE_FLOAT, default=12.0, help="frames per second")
+    p_render.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+    return top
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the parsed command."""
+    if args.command == "render":
         path = video.main(args.policy, args.seed, args.out, args.config, args.fps, args.n_objects)
         Console().print(f"wrote {path}")
         return 0
@@ -114,7 +271,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)
-    if args.command == "experiment":
-        return experiment(args)
-    parser.error(f"unknown command {args.command}")
-    return 2
+    return experiment(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``forearm-push`` and ``python -m forearm_push``."""
+    args = parser().parse_args(argv)
+    try:
+        return run(args)
+    except USER_ERRORS as e:
+        fail(str(e))

@@ -29,11 +29,17 @@ from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
 PAPER_SCALE_SCENES = 100
+PAPER_SCALE_OUT = "results/paper_scale"
 METHODS = ("pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead")
 EXPERIMENT_KEYS = {
     "n_min", "n_max", "scenes", "seed", "methods", "lookahead_depth", "lookahead_beam",
     "workers", "out", "config",
 }  # fmt: skip
+
+
+class SettingsError(ValueError):
+    """An experiment setting is unknown, of the wrong type or out of range (the message
+    names it), or the settings file is not valid TOML."""
 
 
 @dataclass
@@ -53,29 +59,44 @@ class Settings:
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> Settings:
-        """Settings from a TOML file; unknown keys and bad values raise ``ValueError``."""
+        """Settings from a TOML file; unknown keys, bad values and bad TOML raise
+        ``SettingsError`` (a ``ValueError``), a missing file ``FileNotFoundError``."""
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as e:
+                raise SettingsError(f"{path}: {e}") from None
         unknown = set(data) - EXPERIMENT_KEYS
         if unknown:
-            raise ValueError(f"{path}: unknown experiment keys {sorted(unknown)}")
+            raise SettingsError(f"{path}: unknown experiment keys {sorted(unknown)}")
         settings = cls(**data)
         settings.validate()
         return settings
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the first bad field."""
+        """Raise ``SettingsError`` naming the first bad field."""
+        for name in ("n_min", "n_max", "scenes", "seed", "lookahead_depth", "lookahead_beam",
+                     "workers"):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise SettingsError(f"{name} = {value!r}: need an integer")
         if not 1 <= self.n_min <= self.n_max:
-            raise ValueError(
+            raise SettingsError(
                 f"n_min = {self.n_min}, n_max = {self.n_max}: need 1 <= n_min <= n_max"
             )
         if self.scenes < 1:
-            raise ValueError(f"scenes = {self.scenes}: need at least 1")
+            raise SettingsError(f"scenes = {self.scenes}: need at least 1")
+        if self.seed < 0 or self.workers < 0:
+            raise SettingsError(f"seed = {self.seed}, workers = {self.workers}: need >= 0")
+        if not isinstance(self.methods, list) or not self.methods:
+            raise SettingsError(f"methods = {self.methods!r}: need a non-empty list of names")
         bad = [m for m in self.methods if m not in NAMES]
         if bad:
-            raise ValueError(f"unknown methods {bad}: choose from {list(NAMES)}")
+            raise SettingsError(f"unknown methods {bad}: choose from {list(NAMES)}")
         if self.lookahead_depth < 1 or self.lookahead_beam < 1:
-            raise ValueError("lookahead_depth and lookahead_beam must be at least 1")
+            raise SettingsError("lookahead_depth and lookahead_beam must be at least 1")
+        if not isinstance(self.out, str):
+            raise SettingsError(f"out = {self.out!r}: need a folder path")
 
 
 @dataclass
@@ -240,26 +261,44 @@ def print_table(rows: list[dict[str, Any]], methods: list[str], console: Console
     console.print(table)
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h", "*")
+LINESTYLES = ("-", "--", ":", "-.")
+
+
 def plot(rows: list[dict[str, Any]], methods: list[str], path: Path) -> None:
-    """Completion time against object count, one line per method with its CI band."""
+    """Completion time against object count, one line per method with its 95 % bootstrap
+    band. Each method has its own marker and line style and is shifted a little along x, so
+    methods with equal times (pick_place and pick_place_greedy) stay visible."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
-    for method in methods:
+    shift = min(0.06, 0.4 / max(len(methods) - 1, 1))
+    for i, method in enumerate(methods):
         mine = sorted((r for r in rows if r["method"] == method), key=lambda r: r["n"])
-        ns = [r["n"] for r in mine]
-        ax.plot(ns, [r["time_mean"] for r in mine], marker="o", label=method)
+        ns = np.array([r["n"] for r in mine]) + (i - (len(methods) - 1) / 2) * shift
+        (line,) = ax.plot(
+            ns,
+            [r["time_mean"] for r in mine],
+            marker=MARKERS[i % len(MARKERS)],
+            linestyle=LINESTYLES[i % len(LINESTYLES)],
+            markersize=5,
+            label=method,
+        )
         ax.fill_between(
-            ns, [r["time_ci_low"] for r in mine], [r["time_ci_high"] for r in mine], alpha=0.2
+            ns,
+            [r["time_ci_low"] for r in mine],
+            [r["time_ci_high"] for r in mine],
+            alpha=0.2,
+            color=line.get_color(),
         )
     ax.set_xlabel("number of objects")
     ax.set_ylabel("task completion time (s)")
     ax.set_title("Sorting task: completion time vs object count")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(title="bands: 95 % bootstrap interval", title_fontsize="small", fontsize="small")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import gymnasium as gym
@@ -36,24 +37,32 @@ def episode_frames(
     return frames
 
 
+MP4_NEEDS = '.mp4 needs imageio with ffmpeg: pip install "imageio[ffmpeg]"'
+
+
+def check_path(path: Path) -> None:
+    """A ``ValueError`` unless ``path`` ends in .gif or .mp4, and a ``DependencyNotInstalled``
+    for an .mp4 without imageio, before any frame is rendered."""
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"{str(path)!r}: write a .gif or an .mp4")
+    if suffix == ".mp4" and importlib.util.find_spec("imageio") is None:
+        raise gym.error.DependencyNotInstalled(MP4_NEEDS)
+
+
 def write(frames: list[NDArray[np.uint8]], path: Path, fps: float) -> None:
     """GIF (Pillow) or MP4 (imageio with ffmpeg, ``pip install imageio[ffmpeg]``)."""
+    check_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
         images = [Image.fromarray(f) for f in frames]
         images[0].save(
             path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
         )
-    elif path.suffix.lower() == ".mp4":
-        try:
-            import imageio.v3 as iio
-        except ImportError as e:
-            raise RuntimeError(
-                '.mp4 needs imageio with ffmpeg: pip install "imageio[ffmpeg]"'
-            ) from e
-        iio.imwrite(path, np.stack(frames), fps=fps)
     else:
-        raise ValueError(f"{path}: write a .gif or an .mp4")
+        import imageio.v3 as iio
+
+        iio.imwrite(path, np.stack(frames), fps=fps)
 
 
 def main(
@@ -61,8 +70,7 @@ def main(
 ) -> Path:
     """Render one episode of ``policy`` on scene ``seed`` to ``out``."""
     path = Path(out)
-    if path.suffix.lower() not in (".gif", ".mp4"):
-        raise ValueError(f"{path}: write a .gif or an .mp4")
+    check_path(path)
     frames = episode_frames(make_policy(policy, config, seed), seed, config, n_objects=n_objects)
     write(frames, path, fps)
     return path
