@@ -2,14 +2,17 @@
 //!
 //! Action `a < N` is pick(a), `a >= N` is push(a - N), with N = `scene.max_objects`.
 //! Every action's plan (placement point, sweep, timing) is a pure function of the state:
-//! placements draw from a generator seeded by (episode seed, step, object), so computing a
-//! plan early (for a mask) or late (for a step) gives the same answer.
+//! placements draw from a generator seeded by (episode seed, valid steps so far, object), so
+//! computing a plan early (for a mask or a prediction) or late (for a step), or not at all,
+//! gives the same answer, and an invalid step, which changes nothing on the table, changes
+//! no plan either.
 
 mod animate;
 mod obs;
 mod plan;
 mod state;
 
+use plan::PlanCache;
 pub use plan::{Invalid, Plan};
 pub use state::TaskState;
 
@@ -166,9 +169,10 @@ impl Task {
             last: Overlay::None,
             slots: model.config.scene.max_objects,
             steps: 0,
+            moves: 0,
             elapsed: 0.0,
             status: Status::Running,
-            plans: Vec::new(),
+            plans: PlanCache::default(),
         };
         Task {
             model,
@@ -266,7 +270,6 @@ impl Task {
 
     fn start(&mut self, scene: Scene, mut rng: ChaCha8Rng) {
         let episode_seed = rng.random();
-        let n = scene.len();
         self.state = TaskState {
             scene,
             stream: self.state.stream.clone(),
@@ -274,9 +277,10 @@ impl Task {
             last: Overlay::None,
             slots: self.slots(),
             steps: 0,
+            moves: 0,
             elapsed: 0.0,
             status: Status::Running,
-            plans: vec![None; 2 * n],
+            plans: PlanCache::default(),
         };
         self.state.status = self.status_now();
     }
@@ -426,7 +430,8 @@ impl Task {
         self.state.steps += 1;
         self.state.elapsed += outcome.duration;
         if changed {
-            self.state.plans.iter_mut().for_each(|p| *p = None);
+            self.state.moves += 1;
+            self.state.plans.clear();
         }
         self.state.status = self.status_now();
         if self.state.status == Status::Success {

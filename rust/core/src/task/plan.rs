@@ -1,5 +1,6 @@
 //! Action plans: where a pick places its object, the sweep of a push, and the arm's timing,
-//! or why the action is masked. A plan is a pure function of the state, cached per state.
+//! or why the action is masked. A plan is a pure function of the state (the table, the
+//! episode seed and the count of valid steps), cached per state.
 
 use super::{Action, ActionKind, Task};
 use crate::push::{self, PushPlan};
@@ -83,7 +84,31 @@ const PLACEMENT_GRID_TRIES: usize = 64;
 /// How far past first contact a sweep must carry its object to count (m).
 const CONTACT_MARGIN: f64 = 0.005;
 
-/// splitmix64: decorrelates the per-(step, object) placement seeds.
+/// Plans computed in the current state, per action slot (pick i at i, push i at n + i): a
+/// memo only, since every plan is a pure function of the state, so it can be dropped at any
+/// time (a decoded snapshot starts without it) and is dropped whenever the table changes.
+#[derive(Debug, Clone, Default)]
+pub(super) struct PlanCache(Vec<Option<Result<Plan, Invalid>>>);
+
+impl PlanCache {
+    fn get(&self, slot: usize) -> Option<&Result<Plan, Invalid>> {
+        self.0.get(slot)?.as_ref()
+    }
+
+    fn insert(&mut self, slot: usize, plan: Result<Plan, Invalid>) {
+        if self.0.len() <= slot {
+            self.0.resize(slot + 1, None);
+        }
+        self.0[slot] = Some(plan);
+    }
+
+    /// Forgets every plan (the table changed).
+    pub(super) fn clear(&mut self) {
+        self.0.clear();
+    }
+}
+
+/// splitmix64: decorrelates the per-(valid step, object) placement seeds.
 fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -107,14 +132,14 @@ impl Task {
         } else {
             0
         };
-        if let Some(plan) = &self.state.plans[slot] {
+        if let Some(plan) = self.state.plans.get(slot) {
             return plan.clone();
         }
         let plan = match action.kind {
             ActionKind::Pick => self.plan_pick(i),
             ActionKind::Push => self.plan_push(i),
         };
-        self.state.plans[slot] = Some(plan.clone());
+        self.state.plans.insert(slot, plan.clone());
         plan
     }
 
@@ -124,7 +149,9 @@ impl Task {
         let goal = s.goal_of(i);
         let r = cfg.scene.object_radius;
         let clearance = 2.0 * r + cfg.pick.padding;
-        let seed = mix(self.state.episode_seed ^ mix(((self.state.steps as u64) << 32) | i as u64));
+        // Seeded by valid steps, not steps: an invalid step changes nothing, so it must leave
+        // every plan (cached or not) as it was.
+        let seed = mix(self.state.episode_seed ^ mix(((self.state.moves as u64) << 32) | i as u64));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let radius = cfg.scene.goal_radius;
         let free = |q: [f64; 2]| {

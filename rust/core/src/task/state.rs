@@ -1,6 +1,7 @@
 //! The task's snapshot: everything that defines its future, for branching planners.
 
-use super::{Invalid, Plan, Status, Task, TaskError};
+use super::plan::PlanCache;
+use super::{Status, Task, TaskError};
 use crate::render::Overlay;
 use crate::scene::Scene;
 use rand_chacha::ChaCha8Rng;
@@ -18,9 +19,11 @@ pub struct TaskState {
     /// Slots of the task that took the snapshot.
     pub(super) slots: usize,
     pub(super) steps: usize,
+    /// Valid steps this episode (the table changed): seeds the place points.
+    pub(super) moves: usize,
     pub(super) elapsed: f64,
     pub(super) status: Status,
-    pub(super) plans: Vec<Option<Result<Plan, Invalid>>>,
+    pub(super) plans: PlanCache,
 }
 
 impl Task {
