@@ -348,6 +348,30 @@ impl Config {
         toml::to_string(self).expect("a config always serialises")
     }
 
+    /// The keys whose values differ from the default, as `section.key` and value, sorted
+    /// by section, then key.
+    pub fn diff_from_default(&self) -> Vec<(String, toml::Value)> {
+        let table = |c: &Config| -> toml::Table {
+            toml::Table::try_from(c).expect("a config always serialises to a table")
+        };
+        let (ours, default) = (table(self), table(&Config::default()));
+        let mut out = Vec::new();
+        for (section, values) in ours {
+            let (Some(values), Some(base)) = (
+                values.as_table(),
+                default.get(&section).and_then(|t| t.as_table()),
+            ) else {
+                continue;
+            };
+            for (key, value) in values {
+                if base.get(key) != Some(value) {
+                    out.push((format!("{section}.{key}"), value.clone()));
+                }
+            }
+        }
+        out
+    }
+
     /// The config from a parsed table merged over the default.
     pub fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
         let mut base = paper_table();
@@ -643,6 +667,15 @@ mod tests {
         assert!(err.to_string().contains("timing.velocity_scaling"), "{err}");
         let err = Config::from_toml_str("[scene]\nn_objects = [5, 3]\n").unwrap_err();
         assert!(err.to_string().contains("scene.n_objects"), "{err}");
+    }
+
+    #[test]
+    fn the_diff_lists_only_changed_keys() {
+        assert!(Config::default().diff_from_default().is_empty());
+        let c =
+            Config::from_toml_str("[scene]\nn_objects = [3, 6]\n[task]\nmax_steps = 60\n").unwrap();
+        let keys: Vec<String> = c.diff_from_default().into_iter().map(|(k, _)| k).collect();
+        assert_eq!(keys, ["scene.n_objects", "task.max_steps"]);
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub enum RenderError {
 }
 
 /// What the last action did, drawn over the table.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Overlay {
     /// Nothing.
     None,

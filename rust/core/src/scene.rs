@@ -3,9 +3,10 @@
 use crate::config::SceneConfig;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 /// An object's colour; each colour has its own goal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Color {
     /// Goal row 0.
     Red = 0,
@@ -87,7 +88,7 @@ pub enum SceneError {
 }
 
 /// A table: object centres and colours, and the two goal centres (row 0 red, row 1 blue).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
     /// Object centres (m).
     pub positions: Vec<[f64; 2]>,

@@ -4,6 +4,8 @@ use crate::conv;
 use crate::errors::ToPyErr;
 use forearm_push_core::config::{Config, PAPER_TOML};
 use pyo3::prelude::*;
+use std::collections::hash_map::DefaultHasher;
+use std::hash::{Hash, Hasher};
 use std::path::PathBuf;
 
 /// A validated configuration: the embedded `paper.toml`, then an optional TOML file, then
@@ -38,14 +40,45 @@ impl PyConfig {
         PAPER_TOML
     }
 
+    /// The config from TOML text holding the keys that differ from the default (or every
+    /// key, as `to_toml()` writes them).
+    #[staticmethod]
+    fn from_toml(text: &str) -> PyResult<PyConfig> {
+        let inner = Config::from_toml_str(text).map_err(ToPyErr::to_py)?;
+        Ok(PyConfig { inner })
+    }
+
+    /// Pickles through the TOML text, which holds every value exactly.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let from_toml = slf.get_type().getattr("from_toml")?;
+        Ok((from_toml, (slf.get().inner.to_toml_string(),)))
+    }
+
+    /// Equal when every key has the same value (as TOML text, so equality and the hash
+    /// agree).
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other
+            .cast::<PyConfig>()
+            .is_ok_and(|o| o.get().inner.to_toml_string() == self.inner.to_toml_string())
+    }
+
+    fn __hash__(&self) -> u64 {
+        let mut h = DefaultHasher::new();
+        self.inner.to_toml_string().hash(&mut h);
+        h.finish()
+    }
+
+    /// `Config(entries=[(key, value), ...])` with the keys that differ from the default: it
+    /// evaluates back to an equal config.
     fn __repr__(&self) -> String {
-        format!(
-            "Config(<{} keys>)",
-            self.inner
-                .to_toml_string()
-                .lines()
-                .filter(|l| l.contains('='))
-                .count()
-        )
+        let diff = self.inner.diff_from_default();
+        if diff.is_empty() {
+            return "Config()".to_string();
+        }
+        let entries: Vec<String> = diff
+            .iter()
+            .map(|(key, value)| format!("({key:?}, {value})"))
+            .collect();
+        format!("Config(entries=[{}])", entries.join(", "))
     }
 }

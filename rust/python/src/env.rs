@@ -12,13 +12,36 @@ use forearm_push_core::task::{ActionKind, Model, Outcome, Plan, Status, Task, Ta
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 use std::sync::Arc;
 
-/// An opaque snapshot of a task (scene, generator, counters) for `set_state`.
+/// An opaque snapshot of a task (scene, generator, counters) for `set_state`; pickles
+/// through its bytes.
 #[pyclass(name = "TaskState", module = "forearm_push._core", frozen)]
 pub struct PyTaskState {
     state: TaskState,
+}
+
+#[pymethods]
+impl PyTaskState {
+    /// The snapshot as bytes (a versioned header, then the state bit-exact).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.state.to_bytes())
+    }
+
+    /// A snapshot from `to_bytes()`; bad bytes raise `ValueError`.
+    #[staticmethod]
+    fn from_bytes(data: &[u8]) -> PyResult<PyTaskState> {
+        let state = TaskState::from_bytes(data).map_err(ToPyErr::to_py)?;
+        Ok(PyTaskState { state })
+    }
+
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let from_bytes = slf.get_type().getattr("from_bytes")?;
+        Ok((from_bytes, (slf.get().to_bytes(slf.py()),)))
+    }
 }
 
 /// One sorting task: the Rust side of `ForearmPushSortEnv`.

@@ -4,7 +4,7 @@
 use forearm_push_core::config::ConfigError as CoreConfigError;
 use forearm_push_core::robot::timing::TimingError;
 use forearm_push_core::robot::RobotError;
-use forearm_push_core::task::TaskError;
+use forearm_push_core::task::{SnapshotError, TaskError};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
 use pyo3::PyErr;
@@ -75,5 +75,11 @@ impl ToPyErr for TaskError {
             TaskError::StateMismatch { .. } => PyValueError::new_err(self.to_string()),
             TaskError::EpisodeOver => PyRuntimeError::new_err(self.to_string()),
         }
+    }
+}
+
+impl ToPyErr for SnapshotError {
+    fn to_py(self) -> PyErr {
+        PyValueError::new_err(self.to_string())
     }
 }

@@ -14,7 +14,7 @@ mod state;
 
 use plan::PlanCache;
 pub use plan::{Invalid, Plan};
-pub use state::TaskState;
+pub use state::{SnapshotError, TaskState};
 
 use crate::config::{Config, InvalidAction};
 use crate::execute::{Engine, Planar};
@@ -101,7 +101,7 @@ impl Outcome {
 }
 
 /// How the episode stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Status {
     /// Still running.
     Running,
