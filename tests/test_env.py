@@ -381,3 +381,57 @@ def test_config_errors_read_the_same_however_the_key_is_given(
         with pytest.raises(forearm_push.ConfigError) as raised:
             make()
         assert str(raised.value) == message
+
+
+def future_of(env: gym.Env, actions: list[int]) -> list[bytes]:
+    """Everything the env returns for ``actions``, resetting unseeded when an episode ends."""
+    out = []
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append(
+            obs.tobytes() + np.float64(reward).tobytes() + repr(sorted(info.items())).encode()
+        )
+        if terminated or truncated:
+            obs, info = env.reset()
+            out.append(obs.tobytes() + repr(sorted(info.items())).encode())
+    return out
+
+
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_a_pickled_env_continues_bit_identically(wrapped: bool) -> None:
+    import copy
+    import pickle
+
+    env = gym.make(ID, render_mode="rgb_array", max_steps=12, velocity_scaling=0.4)
+    if not wrapped:
+        env = env.unwrapped
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        env.step(random_valid(env.unwrapped, rng))
+    env.step(19)  # a masked one
+    actions = [random_valid(env.unwrapped, rng)] + [int(a) for a in rng.integers(0, 20, 40)]
+    copies = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    for clone in copies:
+        assert type(clone) is type(env) and clone.unwrapped is not env.unwrapped
+        assert clone.unwrapped.config == env.unwrapped.config
+        assert clone.render_mode == "rgb_array" and clone.spec == env.spec
+        np.testing.assert_array_equal(clone.render(), env.render())
+    expected = future_of(env, actions)
+    for clone in copies:
+        assert future_of(clone, actions) == expected
+    clone = copies[0]
+    assert clone.unwrapped.get_state().to_bytes() == env.unwrapped.get_state().to_bytes()
+
+
+def test_vector_envs_refuse_pickling_saying_why() -> None:
+    import copy
+    import pickle
+
+    from forearm_push.vector import SortVectorEnv
+
+    env = SortVectorEnv(2)
+    for dump in (pickle.dumps, copy.deepcopy):
+        with pytest.raises(TypeError, match="SortVectorEnv does not pickle.*config pickles"):
+            dump(env)
+    assert pickle.loads(pickle.dumps(env.config)) == env.config

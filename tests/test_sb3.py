@@ -138,3 +138,10 @@ def test_dummy_vec_env_flags_the_configured_step_limit() -> None:
         _, _, dones, infos = env.step(np.array([9]))  # masked: only the limit ends it
         assert dones[0] == (step == 5)
     assert infos[0]["TimeLimit.truncated"]
+
+
+def test_vec_env_refuses_pickling_saying_why() -> None:
+    import pickle
+
+    with pytest.raises(TypeError, match="SortVecEnv does not pickle"):
+        pickle.dumps(SortVecEnv(2))

@@ -6,7 +6,7 @@ batch's mask buffer, so sb3-contrib's MaskablePPO trains on it unchanged."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +28,13 @@ except ImportError as e:
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
-from forearm_push.vector import TERMINATIONS, batch_obs, check_actions, seed_streams
+from forearm_push.vector import (
+    TERMINATIONS,
+    batch_obs,
+    check_actions,
+    refuse_pickling,
+    seed_streams,
+)
 
 KINDS = ("pick", "push")
 
@@ -102,6 +108,9 @@ class SortVecEnv(VecEnv):
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             infos.append(info)
         return batch_obs(self._batch, mode), rewards.astype(np.float32), dones, infos
+
+    def __getstate__(self) -> NoReturn:
+        refuse_pickling(self)
 
     def close(self) -> None:
         """Nothing to release: the batch lives in this process."""

@@ -3,7 +3,7 @@ num_envs=N, vectorization_mode="vector_entry_point")``."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NoReturn
 
 import gymnasium as gym
 import numpy as np
@@ -71,6 +71,16 @@ def tile(frames: NDArray[np.uint8]) -> NDArray[np.uint8]:
         r, k = divmod(i, cols)
         grid[r * h : (r + 1) * h, k * w : (k + 1) * w] = frame
     return grid
+
+
+def refuse_pickling(env: object) -> NoReturn:
+    """The ``TypeError`` of pickling a batch env, saying what pickles instead."""
+    name = type(env).__name__
+    raise TypeError(
+        f"{name} does not pickle: its envs live in one Rust batch whose autoreset bookkeeping "
+        f"has no snapshot. Pickle what builds it (its config pickles: {name}(n, config=env."
+        "config)) or single envs, which pickle with their full state"
+    )
 
 
 def check_actions(actions: Any, n: int, n_actions: int) -> NDArray[np.int64]:
@@ -182,6 +192,9 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
             # An autoreset env reports its reset's info, the keys of RESET_INFO_KEYS.
             infos[f"_{key}"] = every if key in RESET_INFO_KEYS else stepped
         return batch_obs(self._batch, self.obs_mode), rewards, terminated, truncated, infos
+
+    def __getstate__(self) -> NoReturn:
+        refuse_pickling(self)
 
     def render(self) -> NDArray[np.uint8] | None:
         """``rgb_array``: every env's frame tiled on a near-square grid."""

@@ -128,8 +128,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     ``is_success``, ``termination`` and, for an invalid action, ``invalid_reason``.
 
     On the unwrapped env: ``predict(action)`` (the outcome without changing anything),
-    ``get_state()`` / ``set_state(state)`` (the whole state, generator included), and the
-    table as ``positions``, ``colors``, ``goals``.
+    ``get_state()`` / ``set_state(state)`` (the whole state, generator included; snapshots
+    pickle), and the table as ``positions``, ``colors``, ``goals``. The env pickles and
+    deep-copies, wrapped by ``gym.make`` or not, and the copy continues bit-identically.
 
     ## Vectorized environment
 
@@ -221,6 +222,22 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         reward, terminated, truncated, info = self._core.step(index)
         del info["positions"]
         return self._obs(), reward, terminated, truncated, info
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles (and deep-copies) as its config, render mode, generators and the core's full
+        state as snapshot bytes, so the copy continues bit-identically; a human-mode window is
+        not carried over (the copy opens its own)."""
+        state = self.__dict__.copy()
+        state["_core"] = self._core.get_state()
+        state["_window"] = None
+        state.pop("_clock", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        snapshot = state.pop("_core")
+        self.__dict__.update(state)
+        self._core = SortCore(self.config)
+        self._core.set_state(snapshot)
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
         """``rgb_array``: the top-down frame (render.height, render.width, 3) uint8; ``human``:
