@@ -93,7 +93,9 @@ class PlannerPolicy:
             )
         obs = np.asarray(observation)
         if obs.dtype.kind in "fiu" and obs.ndim in (1, 2) and obs.shape[-1] == length:
-            return np.ascontiguousarray(obs, dtype=np.float32)
+            # Beyond float32 is infinite, which the planner rejects as not finite.
+            with np.errstate(over="ignore"):
+                return np.ascontiguousarray(obs, dtype=np.float32)
         hint = ""
         if obs.ndim >= 3 or obs.dtype == np.uint8:
             hint = " (a pixel observation? make the env with obs_mode='state')"

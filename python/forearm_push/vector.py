@@ -88,7 +88,7 @@ def check_actions(actions: Any, n: int, n_actions: int) -> NDArray[np.int64]:
     a = np.asarray(actions)
     if a.shape != (n,):
         raise ValueError(f"actions must have shape ({n},), got {a.shape}")
-    if not np.issubdtype(a.dtype, np.integer):
+    if a.dtype.kind not in "iu":
         raise ValueError(f"actions must be integers, got dtype {a.dtype}")
     bad = np.flatnonzero((a < 0) | (a >= n_actions))
     if bad.size:

@@ -338,14 +338,15 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     def _action_index(self, action: Any) -> int:
         a = np.asarray(action)
-        if a.shape != () or not np.issubdtype(a.dtype, np.integer):
-            if a.shape == () and np.issubdtype(a.dtype, np.floating) and float(a).is_integer():
-                a = a.astype(np.int64)
-            else:
-                raise ValueError(
-                    f"action must be an integer in [0, {2 * self.slots}), got {action!r}"
-                )
-        index = int(a)
+        # Converted through Python ints, so a huge value is out of range rather than wrapped.
+        if a.shape == () and a.dtype.kind in "iu":
+            index = int(a)
+        elif a.shape == () and a.dtype.kind == "f" and float(a).is_integer():
+            index = int(float(a))
+        elif isinstance(action, int) and not isinstance(action, bool):
+            index = action
+        else:
+            raise ValueError(f"action must be an integer in [0, {2 * self.slots}), got {action!r}")
         if not 0 <= index < 2 * self.slots:
             raise ValueError(f"action {index} is outside the action space [0, {2 * self.slots})")
         return index
