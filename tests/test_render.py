@@ -14,6 +14,7 @@ from PIL import Image
 
 import forearm_push
 import forearm_push.policies
+import forearm_push.video
 from forearm_push.cli import main
 
 ID = forearm_push.registration.SORT_V0
@@ -113,7 +114,10 @@ def test_render_command_writes_an_animation(tmp_path: Path) -> None:
         assert gif.format == "GIF" and gif.n_frames > 3
         assert gif.size == (256, 256)
     with pytest.raises(ValueError, match="gif"):
+        forearm_push.video.main("greedy", 0, str(tmp_path / "episode.avi"), None, 12.0, None)
+    with pytest.raises(SystemExit) as exit_:
         main(["render", "--out", str(tmp_path / "episode.avi")])
+    assert exit_.value.code == 2
 
 
 def test_record_video_works_on_the_env(tmp_path: Path) -> None:
