@@ -12,16 +12,39 @@ use forearm_push_core::task::{ActionKind, Model, Outcome, Plan, Status, Task, Ta
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 use std::sync::Arc;
 
-/// An opaque snapshot of a task (scene, generator, counters) for `set_state`.
+/// An opaque snapshot of a task (scene, generator, counters) for set_state; pickles
+/// through its bytes.
 #[pyclass(name = "TaskState", module = "forearm_push._core", frozen)]
 pub struct PyTaskState {
     state: TaskState,
 }
 
-/// One sorting task: the Rust side of `ForearmPushSortEnv`.
+#[pymethods]
+impl PyTaskState {
+    /// The snapshot as bytes (a versioned header, then the state bit-exact).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.state.to_bytes())
+    }
+
+    /// A snapshot from to_bytes(); bad bytes raise ValueError.
+    #[staticmethod]
+    fn from_bytes(data: &[u8]) -> PyResult<PyTaskState> {
+        let state = TaskState::from_bytes(data).map_err(ToPyErr::to_py)?;
+        Ok(PyTaskState { state })
+    }
+
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let from_bytes = slf.get_type().getattr("from_bytes")?;
+        Ok((from_bytes, (slf.get().to_bytes(slf.py()),)))
+    }
+}
+
+/// One sorting task: the Rust side of ForearmPushSortEnv.
 #[pyclass(name = "SortCore", module = "forearm_push._core")]
 pub struct PySortCore {
     task: Task,
@@ -117,7 +140,7 @@ impl PySortCore {
         image(py, rgb, &self.frames)
     }
 
-    /// `frames` images of an action at `render()` size, the sweep animated, without
+    /// That many images of an action at render() size, the sweep animated, without
     /// changing the task; the last is the outcome.
     #[pyo3(signature = (action, frames=12))]
     fn animate<'py>(
@@ -142,8 +165,8 @@ impl PySortCore {
         image(py, rgb, &self.pixels)
     }
 
-    /// Pixel (column, row) of the world point (x, y) in `render()` frames, or in pixel
-    /// observations when `pixels` is true.
+    /// Pixel (column, row) of the world point (x, y) in render() frames, or in pixel
+    /// observations when pixels=True.
     #[pyo3(signature = (x, y, pixels=false))]
     fn to_pixel(&self, x: f64, y: f64, pixels: bool) -> (f64, f64) {
         let r = if pixels { &self.pixels } else { &self.frames };
