@@ -249,6 +249,38 @@ def test_bad_config_raises_naming_the_key() -> None:
     assert len(env.positions) == 4
 
 
+@pytest.mark.parametrize("key", ["frameskip", "timing.velocity_scalin", "nosection.dt"])
+def test_unknown_keyword_is_a_type_error_as_in_python(key: str) -> None:
+    # TorchRL's GymEnv passes frameskip and drops it on exactly this TypeError.
+    with pytest.raises(TypeError, match=f"unexpected keyword argument '{key}'") as e:
+        gym.make(ID, **{key: 4})
+    assert isinstance(e.value, forearm_push.UnexpectedKeywordError)
+    assert isinstance(e.value, forearm_push.ConfigError)
+    with pytest.raises(TypeError, match=f"unexpected keyword argument '{key}'"):
+        gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point", **{key: 4})
+
+
+def test_typos_inside_a_config_and_bad_values_stay_value_errors(tmp_path: object) -> None:
+    from pathlib import Path
+
+    path = Path(str(tmp_path)) / "c.toml"
+    path.write_text("[timing]\nvelocity_scalin = 0.3\n")
+    for bad in (
+        lambda: gym.make(ID, config={"timing.velocity_scalin": 0.3}),
+        lambda: gym.make(ID, config={"timing": {"velocity_scalin": 0.3}}),
+        lambda: gym.make(ID, config=str(path)),
+        lambda: gym.make(ID, velocity_scaling=-1.0),
+        lambda: gym.make(ID, **{"timing": {"velocity_scalin": 0.3}}),
+    ):
+        with pytest.raises(forearm_push.ConfigError, match="velocity_scalin") as e:
+            bad()
+        assert not isinstance(e.value, TypeError)
+    # Every spelling of a known key is accepted as a keyword.
+    env = gym.make(ID, **{"scene.n_objects": [3, 3], "timing": {"velocity_scaling": 1.0}}).unwrapped
+    env.reset(seed=0)
+    assert len(env.positions) == 3
+
+
 def test_config_file_overrides_the_default(tmp_path: object) -> None:
     from pathlib import Path
 

@@ -9,7 +9,7 @@ from forearm_push._core import (
     UrdfError,
     __version__,
 )
-from forearm_push.config import load_config
+from forearm_push.config import UnexpectedKeywordError, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.registration import register_envs
 
@@ -19,6 +19,7 @@ __all__ = [
     "ForearmPushSortEnv",
     "InvalidActionError",
     "SceneError",
+    "UnexpectedKeywordError",
     "UrdfError",
     "__version__",
     "load_config",

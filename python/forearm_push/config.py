@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import tomllib
 from collections.abc import Mapping
 from typing import Any
 
-from forearm_push._core import Config
+from forearm_push._core import Config, ConfigError
 
 ConfigLike = Config | str | os.PathLike[str] | Mapping[str, Any] | None
+
+
+class UnexpectedKeywordError(ConfigError, TypeError):
+    """A keyword override that names no config section or key.
+
+    A ``TypeError``, as Python raises for any unexpected keyword argument, so that callers
+    which try an optional keyword and drop it on that error work (TorchRL's ``GymEnv`` passes
+    ``frameskip`` to ``gym.make``); and a :class:`ConfigError`, as every other config mistake.
+    """
 
 
 def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
@@ -19,9 +29,16 @@ def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
     keys that differ, a mapping of sections (``{"scene": {"n_objects": [3, 5]}}``) or of
     ``"section.key"`` entries, or a ``Config``. ``overrides`` apply last; a bare key
     (``velocity_scaling=0.3``) names the one section that has it. Unknown keys, NaN and
-    out-of-range values raise :class:`forearm_push.ConfigError` naming the key; a missing
-    file raises ``FileNotFoundError``.
+    out-of-range values raise :class:`forearm_push.ConfigError` naming the key; an override
+    that names no key raises :class:`UnexpectedKeywordError`, which is also a ``TypeError``;
+    a missing file raises ``FileNotFoundError``.
     """
+    for key in overrides:
+        if key not in _config_keys():
+            raise UnexpectedKeywordError(
+                f"got an unexpected keyword argument {key!r}: no config section or key has "
+                "that name (configs/paper.toml lists them)"
+            )
     path: str | None = None
     entries: list[tuple[str, Any]] = []
     if isinstance(config, Config):
@@ -36,6 +53,18 @@ def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
         )
     entries.extend(overrides.items())
     return Config(path, entries)
+
+
+@functools.cache
+def _config_keys() -> frozenset[str]:
+    """Every name an override may use: a section, ``section.key``, or a bare key."""
+    paper = tomllib.loads(Config.paper_toml())
+    return frozenset(paper) | {
+        name
+        for section, table in paper.items()
+        for key in table
+        for name in (key, f"{section}.{key}")
+    }
 
 
 def config_dict(config: Config) -> dict[str, Any]:
