@@ -3,6 +3,9 @@ the thread count; NEXT_STEP autoreset; bad input."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -178,3 +181,57 @@ def test_pixel_observations_and_tiled_render() -> None:
     assert grid.shape == (2 * 256, 2 * 256, 3)
     obs, *_ = env.step(np.zeros(3, dtype=np.int64))
     assert env.observation_space.contains(obs)
+
+
+def lockstep(
+    wrap: Callable[[SortVectorEnv], gym.vector.VectorEnv], steps: int = 60
+) -> tuple[SortVectorEnv, Any, list[tuple[Any, Any]]]:
+    """The batch env bare and under ``wrap``, same seed and actions: (bare, wrapped) per step."""
+    bare = SortVectorEnv(4, n_objects=[3, 4])
+    wrapped = wrap(SortVectorEnv(4, n_objects=[3, 4]))
+    rng = np.random.default_rng(0)
+    pairs = [(bare.reset(seed=7), wrapped.reset(seed=7))]
+    for _ in range(steps):
+        masks = wrapped.unwrapped.action_masks()
+        np.testing.assert_array_equal(masks, bare.action_masks())
+        actions = actions_for(masks, rng)
+        pairs.append((bare.step(actions), wrapped.step(actions)))
+    return bare, wrapped, pairs
+
+
+def test_record_episode_statistics_gives_the_completion_time() -> None:
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    _, wrapped, pairs = lockstep(RecordEpisodeStatistics)
+    ended = 0
+    lengths = np.zeros(4, dtype=int)
+    for (_, _, term, trunc, info), (*_, winfo) in pairs[1:]:
+        lengths += info["_duration"]
+        done = term | trunc
+        assert np.array_equal(winfo.get("_episode", np.zeros(4, bool)), done)
+        if done.any():
+            stats = winfo["episode"]
+            # The return is minus the task completion time; the autoreset step adds nothing.
+            np.testing.assert_allclose(stats["r"][done], -info["elapsed"][done])
+            np.testing.assert_array_equal(stats["l"][done], lengths[done])
+            lengths[done] = 0
+            ended += int(done.sum())
+    assert ended >= 8
+    assert len(wrapped.return_queue) == ended
+
+
+def test_normalize_observation_and_clip_reward_transform_the_batch() -> None:
+    from gymnasium.wrappers.vector import ClipReward, NormalizeObservation
+
+    _, wrapped, pairs = lockstep(lambda e: ClipReward(NormalizeObservation(e), -6.0, -1.0))
+    norm = wrapped.env
+    assert isinstance(norm, NormalizeObservation)
+    assert norm.obs_rms.count > 60 * 4
+    mean, std = norm.obs_rms.mean, np.sqrt(norm.obs_rms.var + norm.epsilon)
+    (obs, *_), (wobs, *_) = pairs[-1]
+    np.testing.assert_allclose(wobs, ((obs - mean) / std).astype(np.float32), rtol=1e-5, atol=1e-5)
+    rewards = np.array([p[0][1] for p in pairs[1:]])
+    wrewards = np.array([p[1][1] for p in pairs[1:]])
+    np.testing.assert_array_equal(wrewards, np.clip(rewards, -6.0, -1.0))
+    assert (rewards < -6.0).any() and (rewards > -1.0).any()  # both bounds were exercised
+    assert wrapped.unwrapped.action_masks().shape == (4, 20)
