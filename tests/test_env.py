@@ -294,3 +294,25 @@ def test_config_file_overrides_the_default(tmp_path: object) -> None:
     slow.reset(options={"scene": scene})
     fast.reset(options={"scene": scene})
     assert slow.predict(0)["duration"] > fast.predict(0)["duration"]
+
+
+def test_action_mask_observation_carries_the_mask() -> None:
+    from forearm_push.wrappers import ActionMaskObservation
+
+    env = ActionMaskObservation(gym.make(ID, n_objects=[3, 3]))
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    done = False
+    while not done:
+        assert env.observation_space.contains(obs)
+        np.testing.assert_array_equal(obs["observation"], env.unwrapped._obs())
+        np.testing.assert_array_equal(obs["action_mask"], env.unwrapped.action_masks())
+        obs, _, terminated, truncated, info = env.step(
+            rng.choice(np.flatnonzero(obs["action_mask"]))
+        )
+        done = terminated or truncated
+    assert info["is_success"]
+    # The episode is over: no action is valid, and the mask says all, so samplers stay defined.
+    assert not env.unwrapped.action_masks().any()
+    assert obs["action_mask"].all()
+    assert gym.make(env.spec).observation_space == env.observation_space  # recreated from spec
