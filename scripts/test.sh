@@ -8,6 +8,6 @@ python3 -m pip install --quiet ".[test]"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --release -p forearm-push-core
-ruff check python tests agents
-ruff format --check python tests agents
+ruff check python tests agents docs/examples
+ruff format --check python tests agents docs/examples
 python3 -m pytest -q

@@ -96,3 +96,21 @@ def test_masked_policy_takes_only_valid_actions_in_batched_collection() -> None:
         assert data["next", "done"].any()  # partial resets happened
         assert taken_were_valid(data).all()
         assert torch.isfinite(data["action_log_prob"]).all()
+
+
+# GymWrapper renames a dict observation's "state" to "observation".
+@pytest.mark.parametrize(
+    ("mode", "keys", "masked_keys"),
+    [
+        ("pixels", {"pixels"}, {"observation", "action_mask"}),
+        ("state+pixels", {"observation", "pixels"}, {"observation", "pixels", "action_mask"}),
+    ],
+)
+def test_pixel_observations(mode: str, keys: set[str], masked_keys: set[str]) -> None:
+    env = GymEnv(ID, obs_mode=mode)
+    check_env_specs(env, seed=0)
+    assert set(env.observation_spec.keys()) == keys
+    assert env.observation_spec["pixels"].shape == (84, 84, 3)
+    masked = TransformedEnv(masked_env(obs_mode=mode), ActionMask())
+    check_env_specs(masked, seed=0)
+    assert set(masked.observation_spec.keys()) == masked_keys

@@ -135,6 +135,15 @@ def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings)
     )  # fmt: skip
 
 
+def evaluate(policy: Policy, method: str, settings: Settings) -> list[Episode]:
+    """``policy`` (any SB3-style ``predict``, a trained agent for one) on every scene of
+    ``settings``, in this process: the scenes every other method gets."""
+    counts = range(settings.n_min, settings.n_max + 1)
+    return [
+        run_episode(policy, method, n, k, settings) for n in counts for k in range(settings.scenes)
+    ]
+
+
 def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
     policy = make_policy(
         method, settings.config, settings.seed, settings.lookahead_depth, settings.lookahead_beam

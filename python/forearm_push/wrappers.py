@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 class ActionMaskObservation(
     gym.Wrapper[dict[str, Any], Any, Any, Any], gym.utils.RecordConstructorArgs
 ):
-    """The observation as ``{"observation": obs, "action_mask": mask}``.
+    """The observation as ``{"observation": obs, "action_mask": mask}`` (a dict observation,
+    ``obs_mode="state+pixels"``, gets the ``"action_mask"`` entry beside its own).
 
     ``mask`` is ``env.unwrapped.action_masks()``, a bool array over the ``2 N`` actions (True =
     valid), under the ``Box(0, 1, (2 N,), bool)`` space: the key where TorchRL's
@@ -27,11 +28,11 @@ class ActionMaskObservation(
         gym.utils.RecordConstructorArgs.__init__(self)
         super().__init__(env)
         n = int(env.action_space.n)  # type: ignore[attr-defined]
+        inner = env.observation_space
+        self._is_dict = isinstance(inner, spaces.Dict)
+        entries = dict(inner.spaces) if isinstance(inner, spaces.Dict) else {"observation": inner}
         self.observation_space = spaces.Dict(
-            {
-                "observation": env.observation_space,
-                "action_mask": spaces.Box(0, 1, (n,), np.bool_),
-            }
+            {**entries, "action_mask": spaces.Box(0, 1, (n,), np.bool_)}
         )
 
     def reset(
@@ -48,4 +49,4 @@ class ActionMaskObservation(
         mask: NDArray[np.bool_] = self.env.unwrapped.action_masks()  # type: ignore[attr-defined]
         if not mask.any():
             mask = np.ones_like(mask)
-        return {"observation": obs, "action_mask": mask}
+        return {**(obs if self._is_dict else {"observation": obs}), "action_mask": mask}

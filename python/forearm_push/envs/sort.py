@@ -41,7 +41,8 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     An action is valid when its slot holds an object that is not yet sorted and the arm can
     execute it (IK at every waypoint, a free place point, a collision-free sweep start);
     ``action_masks()`` returns the valid set as a boolean array (True = valid), the form
-    sb3-contrib's MaskablePPO reads.
+    sb3-contrib's MaskablePPO reads; ``forearm_push.wrappers.ActionMaskObservation`` adds it to
+    the observation, where TorchRL reads it.
 
     ## Observation Space
 
@@ -112,6 +113,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     | config      | path, dict, Config, None | None   | keys that differ from configs/paper.toml |
     | render_mode | "rgb_array", "human", None | None | top-down frames; human needs pygame |
     | **overrides | any                     |         | ``key`` or ``section.key`` = value       |
+
+    A keyword that names no config key raises ``forearm_push.UnexpectedKeywordError``, a
+    ``TypeError`` (as for any unexpected keyword argument) and a ``ConfigError``.
 
     ``info`` holds ``duration``, ``elapsed``, ``action_kind``, ``action_object``,
     ``action_valid``, ``objects_moved`` (and the indices ``moved``), ``sorted``,
