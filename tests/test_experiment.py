@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from forearm_push.cli import main
-from forearm_push.experiment import METHODS, Settings
+from forearm_push.experiment import METHODS, Settings, describe, evaluate, run
+from forearm_push.policies import GreedyPolicy
 
 
 def test_experiment_writes_valid_outputs(tmp_path: Path) -> None:
@@ -64,3 +65,14 @@ def test_shipped_settings_files_are_valid() -> None:
     assert Settings.from_toml(root / "default.toml") == Settings()
     paper = Settings.from_toml(root / "paper_scale.toml")
     assert paper.scenes == 100 and paper.methods == Settings().methods
+
+
+def test_evaluate_runs_a_policy_on_the_experiment_scenes() -> None:
+    settings = Settings(n_min=3, n_max=4, scenes=2, methods=["greedy"], workers=1)
+    episodes = evaluate(GreedyPolicy(), "greedy", settings)
+    assert episodes == run(settings, progress=False)
+    assert [(e.n, e.scene) for e in episodes] == [(3, 0), (3, 1), (4, 0), (4, 1)]
+    mean = sum(e.time for e in episodes) / 4
+    assert describe("greedy", episodes) == (
+        f"greedy: {mean:.1f} s mean completion time over 4 scenes, 100% sorted, 0 invalid actions"
+    )

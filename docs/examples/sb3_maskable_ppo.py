@@ -16,7 +16,7 @@ import numpy as np
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.vec_env import VecMonitor
 
-from forearm_push.experiment import Settings, evaluate
+from forearm_push.experiment import Settings, describe, evaluate
 from forearm_push.policies import RandomPolicy
 from forearm_push.sb3 import SortVecEnv
 
@@ -51,12 +51,7 @@ def main() -> None:
 
     settings = Settings(config=ENV, n_min=3, n_max=6, scenes=args.eval_scenes, seed=2_000_000)
     for name, policy in (("sb3_maskable_ppo", Deterministic(model)), ("random", RandomPolicy(ENV))):
-        episodes = evaluate(policy, name, settings)
-        print(
-            f"{name}: {np.mean([e.time for e in episodes]):.1f} s mean completion time over "
-            f"{len(episodes)} scenes, {np.mean([e.success for e in episodes]):.0%} sorted, "
-            f"{sum(e.invalid for e in episodes)} invalid actions"
-        )
+        print(describe(name, evaluate(policy, name, settings)))
 
 
 if __name__ == "__main__":

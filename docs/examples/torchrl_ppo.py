@@ -25,7 +25,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 import forearm_push
-from forearm_push.experiment import Settings, evaluate
+from forearm_push.experiment import Settings, describe, evaluate
 from forearm_push.policies import RandomPolicy
 from forearm_push.wrappers import ActionMaskObservation
 
@@ -115,12 +115,7 @@ def main() -> None:
 
     settings = Settings(config=ENV, n_min=3, n_max=6, scenes=args.eval_scenes, seed=2_000_000)
     for name, policy in (("torchrl_ppo", MaskedArgmax(logits)), ("random", RandomPolicy(ENV))):
-        episodes = evaluate(policy, name, settings)
-        print(
-            f"{name}: {np.mean([e.time for e in episodes]):.1f} s mean completion time over "
-            f"{len(episodes)} scenes, {np.mean([e.success for e in episodes]):.0%} sorted, "
-            f"{sum(e.invalid for e in episodes)} invalid actions"
-        )
+        print(describe(name, evaluate(policy, name, settings)))
 
 
 if __name__ == "__main__":

@@ -144,6 +144,16 @@ def evaluate(policy: Policy, method: str, settings: Settings) -> list[Episode]:
     ]
 
 
+def describe(method: str, episodes: list[Episode]) -> str:
+    """One line: the mean completion time of ``episodes``, their success rate and invalid
+    actions."""
+    return (
+        f"{method}: {np.mean([e.time for e in episodes]):.1f} s mean completion time over "
+        f"{len(episodes)} scenes, {np.mean([e.success for e in episodes]):.0%} sorted, "
+        f"{sum(e.invalid for e in episodes)} invalid actions"
+    )
+
+
 def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
     policy = make_policy(
         method, settings.config, settings.seed, settings.lookahead_depth, settings.lookahead_beam
