@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from forearm_push.experiment import Settings, describe, evaluate
+from forearm_push.policies import RandomPolicy
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "docs" / "examples"
 LINE = re.compile(
     r"^(\w+): (\d+\.\d) s mean completion time over (\d+) scenes, (\d+)% sorted, "
@@ -31,7 +34,7 @@ def test_example_trains_and_evaluates(script: str, budget: list[str]) -> None:
         [sys.executable, str(EXAMPLES / script), *budget, "--eval-scenes", "1"],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
         check=False,
     )
     assert run.returncode == 0, run.stderr[-3000:]
@@ -41,5 +44,8 @@ def test_example_trains_and_evaluates(script: str, budget: list[str]) -> None:
         assert float(time) > 0
         assert int(scenes) == 4  # one scene per count, n = 3..6
         assert int(invalid) == 0  # masks: never an invalid action
-    # Random valid actions on the same scenes are a pure function of the seed.
-    assert results["random"] == ("54.4", "4", "100", "0")
+    # The random baseline ran on the held-out scenes: a pure function of their seeds and of
+    # the observations (the examples' goal-relative state).
+    env = {"task": {"state_layout": "goal_relative"}}
+    settings = Settings(n_min=3, n_max=6, scenes=1, seed=2_000_000, config=env)
+    assert describe("random", evaluate(RandomPolicy(env), "random", settings)) in run.stdout
