@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -26,3 +28,12 @@ def test_bench_writes_its_numbers(tmp_path: Path) -> None:
     for key, value in row.items():
         assert value > 0, key
     assert set(result["overheads"]) >= {"env_overhead_us", "vector_per_env_step_us_n64"}
+
+
+def test_async_bench_runs_when_workers_spawn() -> None:
+    # "spawn" is macOS's default, and importing torchrl makes it the default anywhere.
+    code = (
+        "import multiprocessing as mp; mp.set_start_method('spawn');"
+        "from forearm_push.bench import async_env; assert async_env(3, 2, 0.05) > 0"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

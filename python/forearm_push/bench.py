@@ -62,9 +62,14 @@ def batch_env(
 
 
 def async_env(n: int, num_envs: int, seconds: float) -> float:
-    env = gym.vector.AsyncVectorEnv(
-        [lambda: gym.make(SORT_V0, n_objects=[n, n]) for _ in range(num_envs)],
-        autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
+    # make_vec hands the workers the env's spec, whose entry point imports forearm_push: a
+    # worker started by "spawn" (macOS, or after importing torchrl) has no registry otherwise.
+    env = gym.make_vec(
+        SORT_V0,
+        num_envs,
+        vectorization_mode="async",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP},
+        n_objects=[n, n],
     )
     try:
         env.reset(seed=0)
