@@ -4,7 +4,7 @@ The mask reaches TorchRL as the ``action_mask`` entry of the observation
 (``forearm_push.wrappers.ActionMaskObservation``), which ``MaskedCategorical`` reads. Then the
 trained policy and random valid actions are evaluated on the same held-out scenes.
 
-    pip install ".[test]"     # or: pip install forearm_push torchrl
+    pip install ".[torchrl]"
     python docs/examples/torchrl_ppo.py --frames 60000
 """
 

@@ -19,9 +19,9 @@ class ActionMaskObservation(
     ``mask`` is ``env.unwrapped.action_masks()``, a bool array over the ``2 N`` actions (True =
     valid), under the ``Box(0, 1, (2 N,), bool)`` space: the key where TorchRL's
     ``ActionMask`` transform and its ``MaskedCategorical`` find it once the env is wrapped in
-    ``torchrl.envs.GymWrapper``, and where PettingZoo-style loops look. When no action is valid
-    the episode is over, and the mask is all True (as in the batch env's autoreset step), so
-    that samplers over the last observation stay defined; nothing acts on it.
+    ``torchrl.envs.GymWrapper``. When no action is valid the episode is over, and the mask is
+    all True (as in the batch env's autoreset step), so that samplers over the last
+    observation stay defined; nothing acts on it.
     """
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
