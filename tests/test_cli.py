@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -109,3 +111,12 @@ def test_bench_table_fits_80_columns(
     for label, _, _ in TABLE_ROWS:
         row = next(line for line in lines if label.strip() in line)
         assert len(row.split("│")) == 6, f"{label!r} wrapped: {row}"
+
+
+def test_async_bench_runs_when_workers_spawn() -> None:
+    # "spawn" is macOS's default, and importing torchrl makes it the default anywhere.
+    code = (
+        "import multiprocessing as mp; mp.set_start_method('spawn');"
+        "from forearm_push.bench import async_env; assert async_env(3, 2, 0.05) > 0"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

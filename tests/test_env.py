@@ -252,6 +252,38 @@ def test_bad_config_raises_naming_the_key() -> None:
     assert len(env.positions) == 4
 
 
+@pytest.mark.parametrize("key", ["frameskip", "timing.velocity_scalin", "nosection.dt"])
+def test_unknown_keyword_is_a_type_error_as_in_python(key: str) -> None:
+    # TorchRL's GymEnv passes frameskip and drops it on exactly this TypeError.
+    with pytest.raises(TypeError, match=f"unexpected keyword argument '{key}'") as e:
+        gym.make(ID, **{key: 4})
+    assert isinstance(e.value, forearm_push.UnexpectedKeywordError)
+    assert isinstance(e.value, forearm_push.ConfigError)
+    with pytest.raises(TypeError, match=f"unexpected keyword argument '{key}'"):
+        gym.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point", **{key: 4})
+
+
+def test_typos_inside_a_config_and_bad_values_stay_value_errors(tmp_path: object) -> None:
+    from pathlib import Path
+
+    path = Path(str(tmp_path)) / "c.toml"
+    path.write_text("[timing]\nvelocity_scalin = 0.3\n")
+    for bad in (
+        lambda: gym.make(ID, config={"timing.velocity_scalin": 0.3}),
+        lambda: gym.make(ID, config={"timing": {"velocity_scalin": 0.3}}),
+        lambda: gym.make(ID, config=str(path)),
+        lambda: gym.make(ID, velocity_scaling=-1.0),
+        lambda: gym.make(ID, **{"timing": {"velocity_scalin": 0.3}}),
+    ):
+        with pytest.raises(forearm_push.ConfigError, match="velocity_scalin") as e:
+            bad()
+        assert not isinstance(e.value, TypeError)
+    # Every spelling of a known key is accepted as a keyword.
+    env = gym.make(ID, **{"scene.n_objects": [3, 3], "timing": {"velocity_scaling": 1.0}}).unwrapped
+    env.reset(seed=0)
+    assert len(env.positions) == 3
+
+
 def test_config_file_overrides_the_default(tmp_path: object) -> None:
     from pathlib import Path
 
@@ -375,12 +407,17 @@ def test_config_errors_read_the_same_however_the_key_is_given(
     for make in (
         lambda: gym.make(ID, config=nested),
         lambda: gym.make(ID, config=dotted),
-        lambda: gym.make(ID, **dotted),
         lambda: gym.make(ID, config=str(path)),
     ):
         with pytest.raises(forearm_push.ConfigError) as raised:
             make()
         assert str(raised.value) == message
+    # As keyword arguments, an unknown key is also Python's unexpected-keyword TypeError.
+    with pytest.raises(forearm_push.ConfigError) as raised:
+        gym.make(ID, **dotted)
+    if raised.type is forearm_push.UnexpectedKeywordError:
+        assert f"got an unexpected keyword argument '{section}.{key}'" in str(raised.value)
+    assert message in str(raised.value)
 
 
 def future_of(env: gym.Env, actions: list[int]) -> list[bytes]:
@@ -435,3 +472,25 @@ def test_vector_envs_refuse_pickling_saying_why() -> None:
         with pytest.raises(TypeError, match="SortVectorEnv does not pickle.*config pickles"):
             dump(env)
     assert pickle.loads(pickle.dumps(env.config)) == env.config
+
+
+def test_action_mask_observation_carries_the_mask() -> None:
+    from forearm_push.wrappers import ActionMaskObservation
+
+    env = ActionMaskObservation(gym.make(ID, n_objects=[3, 3]))
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    done = False
+    while not done:
+        assert env.observation_space.contains(obs)
+        np.testing.assert_array_equal(obs["observation"], env.unwrapped._obs())
+        np.testing.assert_array_equal(obs["action_mask"], env.unwrapped.action_masks())
+        obs, _, terminated, truncated, info = env.step(
+            rng.choice(np.flatnonzero(obs["action_mask"]))
+        )
+        done = terminated or truncated
+    assert info["is_success"]
+    # The episode is over: no action is valid, and the mask says all, so samplers stay defined.
+    assert not env.unwrapped.action_masks().any()
+    assert obs["action_mask"].all()
+    assert gym.make(env.spec).observation_space == env.observation_space  # recreated from spec
