@@ -1,5 +1,7 @@
 """``forearm-push bench``: rollout throughput of the single env, the Rust batch env on 1 and
-2 threads, Gymnasium's ``AsyncVectorEnv`` over the single env, and the greedy planner."""
+2 threads, Gymnasium's ``AsyncVectorEnv`` over the single env, and the greedy planner; with
+``--soak STEPS``, a leak test instead: that many env steps with the process's resident memory
+sampled as they run."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from forearm_push._core import TaskState
 from forearm_push.policies import GreedyPolicy
 from forearm_push.registration import SORT_V0
 from forearm_push.vector import SortVectorEnv
@@ -129,6 +132,127 @@ TABLE_ROWS = (
     ("greedy decisions/s", "greedy_decisions_per_s", "{:.0f}"),
     ("greedy decisions/s, batched", "greedy_batched_decisions_per_s", "{:.0f}"),
 )
+
+
+def rss_mib() -> float:
+    """The process's resident set size now (MiB), from /proc/self/status."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmRSS in /proc/self/status")
+
+
+def soak_single(
+    steps: int, rng: np.random.Generator, trace: list[tuple[int, float]], **overrides: Any
+) -> None:
+    """Random valid and invalid actions on one env, with resets, snapshots restored and
+    snapshots round-tripped through bytes; (steps, RSS) into ``trace`` every 1000 steps."""
+    env = gym.make(SORT_V0, max_steps=10**6, **overrides).unwrapped
+    env.reset(seed=int(rng.integers(2**31)))
+    snapshots: list[Any] = []
+    for k in range(1, steps + 1):
+        masks = env.action_masks()
+        if rng.random() < 0.5 and masks.any():
+            action = int(rng.choice(np.flatnonzero(masks)))
+        else:
+            action = int(rng.integers(env.action_space.n))
+        _, _, terminated, truncated, _ = env.step(action)
+        roll = rng.random()
+        if terminated or truncated or roll < 0.01:
+            env.reset()
+        elif roll < 0.05:
+            snapshots = [*snapshots[-7:], TaskState.from_bytes(env.get_state().to_bytes())]
+        elif roll < 0.07 and snapshots:
+            env.set_state(snapshots[int(rng.integers(len(snapshots)))])
+        if k % 1000 == 0:
+            trace.append((k, rss_mib()))
+
+
+def soak_batch(
+    steps: int,
+    num_envs: int,
+    rng: np.random.Generator,
+    trace: list[tuple[int, float]],
+    **overrides: Any,
+) -> None:
+    """Random valid and invalid actions on a batch (autoresets, and now and then a reset of
+    every env); (env steps, RSS) into ``trace`` about every 1000 env steps."""
+    env = SortVectorEnv(num_envs, threads=2, **overrides)
+    env.reset(seed=int(rng.integers(2**31)))
+    every = max(1, 1000 // num_envs)
+    for k in range(1, steps // num_envs + 1):
+        masks = env.action_masks()
+        actions = np.where(
+            rng.random(num_envs) < 0.5,
+            random_valid(masks, rng),
+            rng.integers(0, masks.shape[1], num_envs),
+        )
+        env.step(actions)
+        if rng.random() < 0.005:
+            env.reset(seed=int(rng.integers(2**31)))
+        if k % every == 0:
+            trace.append((k * num_envs, rss_mib()))
+
+
+def soak(steps: int, num_envs: int = 16, seed: int = 0, **overrides: Any) -> dict[str, Any]:
+    """``steps`` env steps, half on one env and half on a batch of ``num_envs`` (env config
+    ``overrides``), with RSS (MiB) sampled every 1000 steps; the growth is measured after a
+    warm-up of the first tenth of each half (allocators and caches filling up)."""
+    rng = np.random.default_rng(seed)
+    out: dict[str, Any] = {"steps": steps, "num_envs": num_envs}
+    half = steps // 2
+    for name in ("single", "batch"):
+        trace: list[tuple[int, float]] = [(0, rss_mib())]
+        start = time.perf_counter()
+        if name == "single":
+            soak_single(half, rng, trace, **overrides)
+        else:
+            soak_batch(half, num_envs, rng, trace, **overrides)
+        seconds = time.perf_counter() - start
+        warm = next(r for k, r in trace if k >= half // 10)
+        out[name] = {
+            "steps": half,
+            "seconds": seconds,
+            "steps_per_s": half / seconds,
+            "rss_start_mib": trace[0][1],
+            "rss_after_warmup_mib": warm,
+            "rss_end_mib": trace[-1][1],
+            "rss_max_mib": max(r for _, r in trace),
+            "growth_after_warmup_mib": trace[-1][1] - warm,
+            "trace": trace,
+        }
+    return out
+
+
+def soak_main(steps: int, num_envs: int, json_path: str | None) -> dict[str, Any]:
+    """Run the soak, print its table, optionally write JSON."""
+    result = soak(steps, num_envs)
+    table = Table(title=f"soak: {steps} env steps (RSS in MiB)")
+    for title in ("part", "steps", "steps/s", "start", "after warm-up", "end", "max", "growth"):
+        table.add_column(title, justify="right")
+    for name in ("single", "batch"):
+        r = result[name]
+        table.add_row(
+            name,
+            str(r["steps"]),
+            f"{r['steps_per_s']:.0f}",
+            *(
+                f"{r[k]:.1f}"
+                for k in (
+                    "rss_start_mib",
+                    "rss_after_warmup_mib",
+                    "rss_end_mib",
+                    "rss_max_mib",
+                    "growth_after_warmup_mib",
+                )
+            ),
+        )
+    console = Console()
+    console.print(table)
+    if json_path:
+        Path(json_path).write_text(json.dumps(result, indent=2))
+        console.print(f"wrote {json_path}")
+    return result
 
 
 def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None) -> dict[str, Any]:

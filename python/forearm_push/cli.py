@@ -243,6 +243,13 @@ def parser() -> Parser:
     p_bench.add_argument(
         "--json", type=_json_path, default=None, help="also write the numbers here"
     )
+    p_bench.add_argument(
+        "--soak",
+        type=POSITIVE,
+        default=None,
+        metavar="STEPS",
+        help="instead, a leak test: STEPS env steps (half single, half batched), RSS sampled",
+    )
 
     p_render = command("render", "an animation of one episode, sweeps animated")
     p_render.add_argument("--policy", default="greedy", choices=NAMES, help="the policy to run")
@@ -267,7 +274,10 @@ def run(args: argparse.Namespace) -> int:
     if args.command == "bench":
         from forearm_push import bench
 
-        bench.main(args.counts, args.num_envs, args.seconds, args.json)
+        if args.soak is not None:
+            bench.soak_main(args.soak, args.num_envs, args.json)
+        else:
+            bench.main(args.counts, args.num_envs, args.seconds, args.json)
         return 0
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)

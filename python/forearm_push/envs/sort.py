@@ -83,9 +83,15 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     Minus the action's duration in seconds, so the undiscounted return is minus the task
     completion time, the paper's metric. A masked action costs ``task.invalid_action_penalty``
-    seconds (default 2). Optional terms, off by default: ``task.progress_weight`` times the
-    decrease of the heuristic (sum of object-to-goal-centre distances, m), and
-    ``task.success_bonus`` on success.
+    seconds (default 2). Failing never pays: the step that ends an episode "fallen" or
+    "stuck" also costs ``task.failure_penalty`` seconds per object unsorted before or after
+    it (whichever are more). The default, ``"auto"``, is an upper bound on the duration of
+    any pick&place, from the arm's limits alone (``forearm_push.robot.UR5().pick_time_bound()``,
+    31.9 s against about 9.5 s for a typical pick), so a failure returns less than finishing
+    by pick&place from where the failing action was chosen; a number sets it, 0 turns it off.
+    ``info["elapsed"]`` still counts the arm's time only. Optional terms, off by default:
+    ``task.progress_weight`` times the decrease of the heuristic (sum of object-to-goal-centre
+    distances, m), and ``task.success_bonus`` on success.
 
     ## Starting State
 
@@ -94,7 +100,8 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     the workspace rectangle (x in [-0.55, -0.25], y in [-0.30, 0.30]) at least 2 r apart and
     none inside its own goal, and the two goal centres in the same rectangle at least 0.30 m
     apart. ``reset(options={"scene": {"positions": (n, 2), "colors": (n,), "goals": (2, 2)}})``
-    starts from exactly that table instead (colours 0 red, 1 blue; validated: overlaps, NaN,
+    starts from that table instead, its coordinates rounded to float32 as every stored
+    coordinate is, the precision of observations (colours 0 red, 1 blue; validated: overlaps, NaN,
     shapes and slot counts raise ``SceneError``, and so does a table already sorted or on
     which no action is valid). ``"scene"`` is the only option: another key raises
     ``ValueError`` naming it.

@@ -1,12 +1,21 @@
 //! Many tasks stepped in parallel on a thread pool, writing into preallocated buffers.
 //!
 //! Each env owns its seed stream, and envs never share state, so results are bit-identical
-//! whatever the thread count, and identical to the same tasks stepped one by one.
+//! whatever the thread count, and identical to the same tasks stepped one by one. A call
+//! that fails leaves every env and buffer as it found them: the envs are checkpointed
+//! (cheaply, without their plan caches) and rolled back, since an autoreset can fail after
+//! other envs have stepped.
 
 use crate::render::{RenderError, Renderer};
-use crate::task::{ActionKind, Model, Status, Task, TaskError};
+use crate::task::{ActionKind, Model, Status, Task, TaskError, TaskState};
 use rayon::prelude::*;
 use std::sync::Arc;
+
+/// Most envs in a batch.
+pub const MAX_ENVS: usize = 1 << 16;
+
+/// Most threads of a batch's pool (0 is one per core).
+pub const MAX_THREADS: usize = 1024;
 
 /// When a finished env starts its next episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,9 +31,18 @@ pub enum Autoreset {
 /// Why a batch call failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BatchError {
-    /// Zero envs.
-    #[error("a batch needs at least one env")]
-    Empty,
+    /// Zero envs, or more than [`MAX_ENVS`]; more threads than [`MAX_THREADS`].
+    #[error("{what} = {value} is out of range: in [{min}, {max}]")]
+    Size {
+        /// `n_envs` or `threads`.
+        what: &'static str,
+        /// The value given.
+        value: usize,
+        /// The least allowed.
+        min: usize,
+        /// The most allowed.
+        max: usize,
+    },
     /// The thread pool could not be built.
     #[error("cannot build a pool of {threads} threads: {message}")]
     ThreadPool {
@@ -57,7 +75,7 @@ pub enum BatchError {
 }
 
 /// Per-env step results, one entry (or one row) per env; overwritten by every call.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Buffers {
     /// Observations, `n_envs x obs_len`.
     pub obs: Vec<f32>,
@@ -133,8 +151,18 @@ impl Batch {
         threads: usize,
         autoreset: Autoreset,
     ) -> Result<Batch, BatchError> {
-        if n_envs == 0 {
-            return Err(BatchError::Empty);
+        for (what, value, min, max) in [
+            ("n_envs", n_envs, 1, MAX_ENVS),
+            ("threads", threads, 0, MAX_THREADS),
+        ] {
+            if !(min..=max).contains(&value) {
+                return Err(BatchError::Size {
+                    what,
+                    value,
+                    min,
+                    max,
+                });
+            }
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -233,6 +261,15 @@ impl Batch {
         }
     }
 
+    /// A test hook: env `index`'s next step panics halfway ([`Task::panic_next_step`]),
+    /// inside the thread pool; false when there is no such env.
+    pub fn panic_next_step(&mut self, index: usize) -> bool {
+        self.tasks
+            .get_mut(index)
+            .map(Task::panic_next_step)
+            .is_some()
+    }
+
     /// The buffers of the last call.
     pub fn buffers(&self) -> &Buffers {
         &self.buffers
@@ -251,34 +288,86 @@ impl Batch {
     }
 
     /// Resets every env: `seeds[i]` restarts env i's seed stream (`None` continues it).
-    /// Writes the observations.
+    /// Writes the observations. On an error (the lowest failing env is named) every env and
+    /// every buffer is as it was before the call.
     pub fn reset(&mut self, seeds: &[Option<u64>]) -> Result<(), BatchError> {
         self.check_len("seeds", seeds.len())?;
+        let before = self.checkpoint();
         let obs_len = self.tasks[0].obs_len();
         let b = &mut self.buffers;
         let tasks = &mut self.tasks;
         let painters = &mut self.painters;
         self.masks_stale = true;
-        self.pool.install(|| {
+        let results: Vec<Result<(), TaskError>> = self.pool.install(|| {
             tasks
                 .par_iter_mut()
                 .zip(painters.par_iter_mut())
                 .zip(b.obs.par_chunks_mut(obs_len))
                 .zip(seeds.par_iter())
-                .enumerate()
-                .try_for_each(|(index, (((task, painter), obs), &seed))| {
-                    task.reset(seed)
-                        .map_err(|error| BatchError::Env { index, error })?;
+                .map(|(((task, painter), obs), &seed)| {
+                    task.reset(seed)?;
                     task.write_obs(obs);
                     if let Some(p) = painter {
                         task.draw(&mut p.renderer, &mut p.pixels);
                     }
                     Ok(())
                 })
-        })?;
+                .collect()
+        });
+        if let Err((index, error)) = all_ok(results) {
+            self.roll_back(before);
+            return Err(BatchError::Env { index, error });
+        }
         self.done.fill(false);
-        b.reset.fill(true);
+        self.buffers.reset.fill(true);
         Ok(())
+    }
+
+    /// What a failed call restores: every env's state, which ones are done, and the final
+    /// observations (the other buffers are rewritten from the states, or left untouched).
+    fn checkpoint(&mut self) -> Checkpoint {
+        let same_step = self.autoreset == Autoreset::SameStep;
+        Checkpoint {
+            states: self.tasks.iter_mut().map(Task::checkpoint).collect(),
+            done: self.done.clone(),
+            final_obs: same_step.then(|| self.buffers.final_obs.clone()),
+            final_pixels: self
+                .painters
+                .iter()
+                .map(|p| {
+                    p.as_ref()
+                        .filter(|_| same_step)
+                        .map(|p| p.final_pixels.clone())
+                })
+                .collect(),
+        }
+    }
+
+    /// Puts every env and buffer back as [`Batch::checkpoint`] found them.
+    fn roll_back(&mut self, before: Checkpoint) {
+        let obs_len = self.tasks[0].obs_len();
+        for (((task, state), obs), (painter, finals)) in self
+            .tasks
+            .iter_mut()
+            .zip(before.states)
+            .zip(self.buffers.obs.chunks_mut(obs_len))
+            .zip(self.painters.iter_mut().zip(before.final_pixels))
+        {
+            task.restore(state);
+            // The buffers held each env's observation of its state, which is back.
+            task.write_obs(obs);
+            if let Some(p) = painter {
+                task.draw(&mut p.renderer, &mut p.pixels);
+                if let Some(finals) = finals {
+                    p.final_pixels = finals;
+                }
+            }
+        }
+        self.done = before.done;
+        if let Some(final_obs) = before.final_obs {
+            self.buffers.final_obs = final_obs;
+        }
+        self.masks_stale = true;
     }
 
     /// Action masks of every env, `n_envs x n_actions`, computed in parallel if anything
@@ -309,8 +398,10 @@ impl Batch {
     }
 
     /// Steps every env with its action, autoresetting finished ones as configured.
-    /// Writes every buffer but the masks. On an error (an out-of-range action, or a masked
-    /// one under `invalid_action = "raise"`) no env has stepped.
+    /// Writes every buffer but the masks. On an error (an out-of-range action, a masked one
+    /// under `invalid_action = "raise"`, or an autoreset that found no playable table; the
+    /// lowest failing env is named) every env and every buffer is as it was before the
+    /// call, as if no env had stepped: the envs that stepped are rolled back.
     pub fn step(&mut self, actions: &[i64]) -> Result<(), BatchError> {
         self.check_len("actions", actions.len())?;
         // Check every action first, so a bad one leaves every env as it was.
@@ -322,6 +413,7 @@ impl Batch {
             };
             checked.map_err(|error| BatchError::Env { index, error })?;
         }
+        let before = self.checkpoint();
         let obs_len = self.tasks[0].obs_len();
         let autoreset = self.autoreset;
         self.masks_stale = true;
@@ -350,8 +442,15 @@ impl Batch {
                 .map(|(((task, done), &a), row)| step_one(task, done, a, row, autoreset))
                 .collect()
         });
-        for (i, r) in results.into_iter().enumerate() {
-            let s = r.map_err(|error| BatchError::Env { index: i, error })?;
+        let results = match all_ok(results) {
+            Ok(results) => results,
+            Err((index, error)) => {
+                self.roll_back(before);
+                return Err(BatchError::Env { index, error });
+            }
+        };
+        let b = &mut self.buffers;
+        for (i, s) in results.into_iter().enumerate() {
             b.rewards[i] = s.reward;
             b.terminated[i] = s.terminated;
             b.truncated[i] = s.truncated;
@@ -368,6 +467,24 @@ impl Batch {
         }
         Ok(())
     }
+}
+
+/// Per-env results, or the lowest-indexed error with its env.
+fn all_ok<T>(results: Vec<Result<T, TaskError>>) -> Result<Vec<T>, (usize, TaskError)> {
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.map_err(|e| (i, e)))
+        .collect()
+}
+
+/// Everything [`Batch::roll_back`] restores.
+struct Checkpoint {
+    states: Vec<TaskState>,
+    done: Vec<bool>,
+    /// SameStep only: the final observations and images a failed step may have written.
+    final_obs: Option<Vec<f32>>,
+    final_pixels: Vec<Option<Vec<u8>>>,
 }
 
 struct Scalars {

@@ -3,6 +3,7 @@
 //! `configs/paper.toml` is the default and is embedded here, so a config file only needs the
 //! keys it changes: user tables are merged over the default before parsing.
 
+use crate::push::MAX_BACKOFF;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -233,6 +234,54 @@ impl StateLayout {
     }
 }
 
+/// The terminal cost of a failed episode, per object left unsorted: `"auto"` or seconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FailurePenalty {
+    /// An upper bound on the time of any pick&place
+    /// ([`crate::robot::timing::Timing::pick_time_bound`]), so failing never costs less
+    /// than finishing by pick&place would.
+    Auto,
+    /// These seconds (0 turns the penalty off).
+    Seconds(f64),
+}
+
+impl Serialize for FailurePenalty {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match self {
+            FailurePenalty::Auto => serializer.serialize_str("auto"),
+            FailurePenalty::Seconds(s) => serializer.serialize_f64(*s),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for FailurePenalty {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = FailurePenalty;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("\"auto\" or a number of seconds")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<FailurePenalty, E> {
+                match v {
+                    "auto" => Ok(FailurePenalty::Auto),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<FailurePenalty, E> {
+                Ok(FailurePenalty::Seconds(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<FailurePenalty, E> {
+                Ok(FailurePenalty::Seconds(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<FailurePenalty, E> {
+                Ok(FailurePenalty::Seconds(v as f64))
+            }
+        }
+        deserializer.deserialize_any(Visitor)
+    }
+}
+
 /// `[render]`: image sizes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -261,6 +310,9 @@ pub struct TaskConfig {
     pub progress_weight: f64,
     /// Reward added on success.
     pub success_bonus: f64,
+    /// Seconds charged, when a step fails the episode (fallen or stuck), per object unsorted
+    /// before or after it (whichever are more).
+    pub failure_penalty: FailurePenalty,
     /// What an observation holds.
     pub obs_mode: ObsMode,
     /// What each slot of the state vector holds.
@@ -452,13 +504,20 @@ impl Config {
         Ok(out)
     }
 
-    /// Checks every value: finite, and within its range. The error names the key.
+    /// Checks every value: finite, and within its range. The error names the key. Every
+    /// number that sets how many times a loop runs is bounded above and below, so no call
+    /// can run for long (or forever) with the GIL released.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t = &self.timing;
         let s = &self.scene;
         let p = &self.push;
         let ph = &self.physics;
         let k = &self.task;
+        const EXTENT: Rule = Rule::Between(
+            -MAX_EXTENT,
+            MAX_EXTENT,
+            "m: the table's size sets the longest sweep",
+        );
         let floats: [(&str, f64, Rule); 38] = [
             (
                 "robot.base_radius",
@@ -492,26 +551,42 @@ impl Config {
             ("timing.max_joint_step", t.max_joint_step, Rule::Positive),
             ("scene.object_radius", s.object_radius, Rule::Positive),
             ("scene.object_mass", s.object_mass, Rule::Positive),
-            ("scene.workspace_x[0]", s.workspace_x[0], Rule::Any),
-            ("scene.workspace_x[1]", s.workspace_x[1], Rule::Any),
-            ("scene.workspace_y[0]", s.workspace_y[0], Rule::Any),
-            ("scene.workspace_y[1]", s.workspace_y[1], Rule::Any),
-            ("scene.goal_radius", s.goal_radius, Rule::Positive),
+            ("scene.workspace_x[0]", s.workspace_x[0], EXTENT),
+            ("scene.workspace_x[1]", s.workspace_x[1], EXTENT),
+            ("scene.workspace_y[0]", s.workspace_y[0], EXTENT),
+            ("scene.workspace_y[1]", s.workspace_y[1], EXTENT),
+            (
+                "scene.goal_radius",
+                s.goal_radius,
+                Rule::PositiveUpTo(MAX_GOAL_RADIUS, "m: the place-point grid spans the goal"),
+            ),
             (
                 "scene.goal_min_separation",
                 s.goal_min_separation,
                 Rule::NonNegative,
             ),
-            ("scene.table_x[0]", s.table_x[0], Rule::Any),
-            ("scene.table_x[1]", s.table_x[1], Rule::Any),
-            ("scene.table_y[0]", s.table_y[0], Rule::Any),
-            ("scene.table_y[1]", s.table_y[1], Rule::Any),
+            ("scene.table_x[0]", s.table_x[0], EXTENT),
+            ("scene.table_x[1]", s.table_x[1], EXTENT),
+            ("scene.table_y[0]", s.table_y[0], EXTENT),
+            ("scene.table_y[1]", s.table_y[1], EXTENT),
             ("pick.padding", self.pick.padding, Rule::NonNegative),
             ("push.pusher_length", p.pusher_length, Rule::Positive),
             ("push.pusher_width", p.pusher_width, Rule::Positive),
-            ("push.backoff_step", p.backoff_step, Rule::Positive),
+            (
+                "push.backoff_step",
+                p.backoff_step,
+                Rule::Between(
+                    MIN_BACKOFF_STEP,
+                    MAX_BACKOFF,
+                    "m: it sets how many sweep starts are tried",
+                ),
+            ),
             ("push.stop_distance", p.stop_distance, Rule::NonNegative),
-            ("physics.dt", ph.dt, Rule::Positive),
+            (
+                "physics.dt",
+                ph.dt,
+                Rule::Between(MIN_DT, MAX_DT, "s: it sets the physics steps of a push"),
+            ),
             ("physics.friction", ph.friction, Rule::NonNegative),
             ("physics.restitution", ph.restitution, Rule::Fraction0),
             (
@@ -521,7 +596,11 @@ impl Config {
             ),
             ("physics.gravity", ph.gravity, Rule::NonNegative),
             ("physics.settle_speed", ph.settle_speed, Rule::Positive),
-            ("physics.settle_time", ph.settle_time, Rule::NonNegative),
+            (
+                "physics.settle_time",
+                ph.settle_time,
+                Rule::Between(0.0, MAX_SETTLE_TIME, "s: it sets the settling steps"),
+            ),
         ];
         for (key, value, rule) in floats {
             rule.check(key, value)?;
@@ -534,6 +613,9 @@ impl Config {
         ] {
             Rule::NonNegative.check(key, value)?;
         }
+        if let FailurePenalty::Seconds(v) = k.failure_penalty {
+            Rule::NonNegative.check("task.failure_penalty", v)?;
+        }
         if p.clearance_scale < 1.0 {
             return Err(out_of_range(
                 "push.clearance_scale",
@@ -541,8 +623,17 @@ impl Config {
                 ">= 1",
             ));
         }
-        if ph.dt > 0.1 {
-            return Err(out_of_range("physics.dt", ph.dt, "<= 0.1 s"));
+        // The pusher's travel per physics step sets how many steps a sweep takes.
+        let min_speed = MIN_STEP_TRAVEL / ph.dt;
+        if t.cartesian_speed < min_speed {
+            return Err(out_of_range(
+                "timing.cartesian_speed",
+                t.cartesian_speed,
+                &format!(
+                    ">= {MIN_STEP_TRAVEL} m / physics.dt = {min_speed} m/s: the pusher must \
+                     travel at least {MIN_STEP_TRAVEL} m per physics step"
+                ),
+            ));
         }
         for (key, range) in [
             ("scene.workspace_x", s.workspace_x),
@@ -567,7 +658,7 @@ impl Config {
                 "pick.placement_attempts",
                 self.pick.placement_attempts,
                 1,
-                100_000,
+                10_000,
             ),
             ("task.max_steps", k.max_steps, 1, 1_000_000),
         ];
@@ -655,9 +746,37 @@ fn out_of_range(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigE
     }
 }
 
+/// Largest coordinate of the workspace and the table (m): far beyond a UR5's reach, and it
+/// bounds the length of any sweep.
+pub const MAX_EXTENT: f64 = 5.0;
+
+/// Largest goal radius (m): the fallback grid of place points spans the goal disk.
+pub const MAX_GOAL_RADIUS: f64 = 1.0;
+
+/// Smallest back-off step of the sweep start search (m): at most
+/// [`crate::push::MAX_BACKOFF`] / this starts are tried.
+pub const MIN_BACKOFF_STEP: f64 = 1e-4;
+
+/// Smallest physics step (s).
+pub const MIN_DT: f64 = 1e-3;
+
+/// Largest physics step (s).
+pub const MAX_DT: f64 = 0.1;
+
+/// Longest settling phase (s).
+pub const MAX_SETTLE_TIME: f64 = 10.0;
+
+/// Least travel of the pusher per physics step (m), a tenth of the default's: with
+/// [`MAX_EXTENT`] it caps a sweep at some 30,000 steps.
+pub const MIN_STEP_TRAVEL: f64 = 5e-4;
+
 #[derive(Clone, Copy)]
 enum Rule {
     Any,
+    /// In [lo, hi], with the unit and why it is bounded.
+    Between(f64, f64, &'static str),
+    /// In (0, hi], with the unit and why it is bounded.
+    PositiveUpTo(f64, &'static str),
     Positive,
     NonNegative,
     /// In (0, 1].
@@ -672,16 +791,20 @@ impl Rule {
             return Err(ConfigError::NotFinite(key.to_string()));
         }
         let (ok, rule) = match self {
-            Rule::Any => (true, ""),
-            Rule::Positive => (v > 0.0, "> 0"),
-            Rule::NonNegative => (v >= 0.0, ">= 0"),
-            Rule::Fraction => (v > 0.0 && v <= 1.0, "in (0, 1]"),
-            Rule::Fraction0 => ((0.0..=1.0).contains(&v), "in [0, 1]"),
+            Rule::Any => (true, String::new()),
+            Rule::Between(lo, hi, why) => {
+                ((lo..=hi).contains(&v), format!("in [{lo}, {hi}] {why}"))
+            }
+            Rule::PositiveUpTo(hi, why) => (v > 0.0 && v <= hi, format!("in (0, {hi}] {why}")),
+            Rule::Positive => (v > 0.0, "> 0".into()),
+            Rule::NonNegative => (v >= 0.0, ">= 0".into()),
+            Rule::Fraction => (v > 0.0 && v <= 1.0, "in (0, 1]".into()),
+            Rule::Fraction0 => ((0.0..=1.0).contains(&v), "in [0, 1]".into()),
         };
         if ok {
             Ok(())
         } else {
-            Err(out_of_range(key, v, rule))
+            Err(out_of_range(key, v, &rule))
         }
     }
 }
@@ -719,6 +842,71 @@ mod tests {
         assert!(err.to_string().contains("timing.velocity_scaling"), "{err}");
         let err = Config::from_toml_str("[scene]\nn_objects = [5, 3]\n").unwrap_err();
         assert!(err.to_string().contains("scene.n_objects"), "{err}");
+    }
+
+    /// Each number that sets a loop count, with a value beyond its bound on either side
+    /// where it has two, as a TOML section, key and value.
+    const LOOP_BOUNDS: [(&str, &str, &str); 30] = [
+        ("push", "backoff_step", "1e-9"),
+        ("push", "backoff_step", "1.0"),
+        ("physics", "dt", "1e-9"),
+        ("physics", "dt", "0.2"),
+        ("physics", "settle_time", "100.0"),
+        ("physics", "settle_time", "-1.0"),
+        ("physics", "solver_iterations", "0"),
+        ("physics", "solver_iterations", "65"),
+        ("pick", "placement_attempts", "0"),
+        ("pick", "placement_attempts", "20000"),
+        ("timing", "sweep_samples", "1"),
+        ("timing", "sweep_samples", "5000"),
+        ("timing", "approach_samples", "1"),
+        ("timing", "approach_samples", "5000"),
+        ("timing", "cartesian_speed", "0.001"),
+        ("task", "max_steps", "0"),
+        ("task", "max_steps", "2000000"),
+        ("render", "width", "0"),
+        ("render", "height", "5000"),
+        ("render", "pixel_width", "5000"),
+        ("render", "pixel_height", "0"),
+        ("scene", "max_objects", "0"),
+        ("scene", "max_objects", "65"),
+        ("scene", "n_objects", "[0, 3]"),
+        ("scene", "n_objects", "[3, 11]"),
+        ("scene", "goal_radius", "2.0"),
+        ("scene", "table_x", "[-100.0, 0.0]"),
+        ("scene", "table_y", "[-0.8, 100.0]"),
+        ("scene", "workspace_x", "[-9.0, -0.25]"),
+        ("scene", "workspace_y", "[-0.3, 9.0]"),
+    ];
+
+    #[test]
+    fn every_loop_count_is_bounded_by_name() {
+        for (section, key, value) in LOOP_BOUNDS {
+            let err = Config::from_toml_str(&format!("[{section}]\n{key} = {value}\n"))
+                .expect_err(&format!("{section}.{key} = {value} passed"));
+            let ConfigError::OutOfRange {
+                key: named, rule, ..
+            } = &err
+            else {
+                panic!("{section}.{key} = {value}: {err}");
+            };
+            assert!(
+                named.starts_with(&format!("{section}.{key}")),
+                "{section}.{key} = {value}: {err}"
+            );
+            assert!(rule.chars().any(|c| c.is_ascii_digit()), "no range: {err}");
+        }
+    }
+
+    #[test]
+    fn the_bounds_themselves_pass() {
+        let edge = format!(
+            "[physics]\ndt = {MIN_DT}\nsettle_time = {MAX_SETTLE_TIME}\n\
+             [timing]\ncartesian_speed = {}\n[push]\nbackoff_step = {MIN_BACKOFF_STEP}\n\
+             [scene]\ngoal_radius = {MAX_GOAL_RADIUS}\ntable_x = [-{MAX_EXTENT}, 0.0]\n",
+            MIN_STEP_TRAVEL / MIN_DT
+        );
+        Config::from_toml_str(&edge).unwrap();
     }
 
     #[test]

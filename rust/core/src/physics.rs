@@ -49,7 +49,12 @@
 //!
 //! Every push starts from a freshly built world (the pipeline's scratch buffers aside),
 //! bodies enter and leave in a fixed order, and nothing depends on time or hash order, so
-//! the same inputs give bit-identical outputs, on a reused [`PushSim`] or a new one.
+//! the same inputs give bit-identical outputs, on a reused [`PushSim`] or a new one. Across
+//! machines too: rapier's `enhanced-determinism` feature does its float functions in
+//! software (libm) and its vector math without SIMD, and the core calls `libm` for its own
+//! (sin, cos, atan2, hypot, ...), so nothing depends on the platform's libm, which picks
+//! its routines by CPU (FMA or not) and changes between versions; `+ - * / sqrt` are
+//! IEEE-exact, and Rust never fuses them into FMAs.
 
 use crate::config::{Config, PushConfig};
 use crate::push::{PushPlan, PusherRect};
@@ -222,7 +227,7 @@ impl PushSim {
             "the pusher speed must be positive"
         );
         self.reset(positions, plan, speed);
-        let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
+        let angle = libm::atan2(plan.dir[1], plan.dir[0]) as f32;
         let pose_at = |s: f64| Pose::new(to_vec(plan.centre_at(s)), angle);
 
         let length = plan.length();
@@ -306,7 +311,7 @@ impl PushSim {
                 .restitution(self.restitution),
         );
         self.table = w.insert_body(RigidBodyBuilder::fixed());
-        let angle = plan.dir[1].atan2(plan.dir[0]) as f32;
+        let angle = libm::atan2(plan.dir[1], plan.dir[0]) as f32;
         let (pusher, _) = w.insert(
             RigidBodyBuilder::kinematic_position_based()
                 .pose(Pose::new(to_vec(plan.start), angle))
@@ -456,7 +461,7 @@ impl PushSim {
                 .restitution(self.restitution),
         );
         // Motor axes along and across the push, where most sliding happens.
-        let frame = Pose::rotation(self.dir[1].atan2(self.dir[0]) as f32);
+        let frame = Pose::rotation(libm::atan2(self.dir[1], self.dir[0]) as f32);
         let mut joint = GenericJointBuilder::new(JointAxesMask::empty()).local_frame1(frame);
         for (axis, cap) in [
             (JointAxis::LinX, self.friction_force),
@@ -482,12 +487,16 @@ impl PushSim {
     /// damper Coulomb friction linearises to. A body at rest gets rigid motors along and
     /// across the push: static friction, capped per axis.
     fn align_friction(&mut self) {
-        let push_angle = self.dir[1].atan2(self.dir[0]) as f32;
+        let push_angle = libm::atan2(self.dir[1], self.dir[0]) as f32;
         for &i in &self.active {
             let v = self.world.bodies[self.handles[i].expect("in the world")].linvel();
             let speed = v.length();
             let sliding = speed as f64 > QUIET_SPEED;
-            let angle = if sliding { v.y.atan2(v.x) } else { push_angle };
+            let angle = if sliding {
+                libm::atan2f(v.y, v.x)
+            } else {
+                push_angle
+            };
             // Sliding at speed s, a sideways velocity w turns Coulomb friction by w / s: a
             // sideways drag of mu m g w / s, a damper.
             let damping = if sliding {
@@ -545,8 +554,10 @@ impl PushSim {
         for &i in &self.active {
             let body = self.body(i);
             let v = body.linvel();
-            let slip = (v.x as f64 - self.speed * self.dir[0])
-                .hypot(v.y as f64 - self.speed * self.dir[1]);
+            let slip = libm::hypot(
+                v.x as f64 - self.speed * self.dir[0],
+                v.y as f64 - self.speed * self.dir[1],
+            );
             if slip > QUIET_SPEED || body.angvel().abs() as f64 * r > QUIET_SPEED {
                 continue;
             }
@@ -654,7 +665,7 @@ fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
+    libm::hypot(a[0] - b[0], a[1] - b[1])
 }
 
 fn to_vec(p: [f64; 2]) -> Vector {

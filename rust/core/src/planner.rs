@@ -51,6 +51,11 @@ const FAILURE_COST: f64 = 1e6;
 /// Lookahead cost of each object left with no valid action (s).
 const STRANDED_COST: f64 = 1e4;
 
+/// Deepest lookahead: a decision steps up to depth x beam x 2N tasks.
+pub const MAX_DEPTH: usize = 6;
+/// Widest lookahead beam.
+pub const MAX_BEAM: usize = 32;
+
 /// Why a planner could not be built or asked.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlannerError {
@@ -65,9 +70,16 @@ pub enum PlannerError {
     /// The observation holds a non-finite value.
     #[error("observation entry {0} is not finite")]
     NotFinite(usize),
-    /// A lookahead parameter is zero.
-    #[error("lookahead {0} must be at least 1")]
-    ZeroLookahead(&'static str),
+    /// A lookahead parameter is zero or too large (the search would run for minutes).
+    #[error("lookahead {name} = {value} is out of range: in [1, {max}]")]
+    LookaheadRange {
+        /// `depth` or `beam`.
+        name: &'static str,
+        /// The value given.
+        value: usize,
+        /// The largest allowed.
+        max: usize,
+    },
 }
 
 /// A planner bound to a model; reusable across decisions.
@@ -117,11 +129,10 @@ impl Planner {
     /// A planner of `kind` for tasks of `model`; `seed` drives its random choices.
     pub fn new(model: Arc<Model>, kind: PlannerKind, seed: u64) -> Result<Planner, PlannerError> {
         if let PlannerKind::Lookahead { depth, beam } = kind {
-            if depth == 0 {
-                return Err(PlannerError::ZeroLookahead("depth"));
-            }
-            if beam == 0 {
-                return Err(PlannerError::ZeroLookahead("beam"));
+            for (name, value, max) in [("depth", depth, MAX_DEPTH), ("beam", beam, MAX_BEAM)] {
+                if !(1..=max).contains(&value) {
+                    return Err(PlannerError::LookaheadRange { name, value, max });
+                }
             }
         }
         Ok(Planner {

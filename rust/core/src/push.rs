@@ -259,7 +259,7 @@ fn scale(a: [f64; 2], k: f64) -> [f64; 2] {
 }
 
 fn norm(a: [f64; 2]) -> f64 {
-    a[0].hypot(a[1])
+    libm::hypot(a[0], a[1])
 }
 
 #[cfg(test)]

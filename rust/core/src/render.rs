@@ -311,7 +311,7 @@ impl Renderer {
                 if let Some(path) = self.polygon(&[start, end], false) {
                     self.stroke(&path, PUSHER, width, false);
                 }
-                let n = dir[0].hypot(dir[1]);
+                let n = libm::hypot(dir[0], dir[1]);
                 if !(n.is_finite() && n > 0.0) {
                     return;
                 }

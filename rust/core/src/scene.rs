@@ -98,9 +98,18 @@ pub struct Scene {
     pub goals: [[f64; 2]; 2],
 }
 
+/// `p` rounded to float32, the precision of observations. Every coordinate the task stores
+/// is: sampled and given tables, place points, and push outcomes (rapier computes in f32),
+/// so a planner that rebuilds the table from an observation sees it exactly and plans
+/// exactly what the env will (a sweep that just reaches its object, say, is valid in both
+/// or in neither).
+pub fn observable(p: [f64; 2]) -> [f64; 2] {
+    [f64::from(p[0] as f32), f64::from(p[1] as f32)]
+}
+
 /// Euclidean distance.
 pub fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
+    libm::hypot(a[0] - b[0], a[1] - b[1])
 }
 
 const SAMPLE_ATTEMPTS: usize = 1000;
@@ -132,10 +141,10 @@ impl Scene {
             colors[n - 1] = Color::Blue;
         }
         let point = |rng: &mut ChaCha8Rng| {
-            [
+            observable([
                 rng.random_range(cfg.workspace_x[0]..=cfg.workspace_x[1]),
                 rng.random_range(cfg.workspace_y[0]..=cfg.workspace_y[1]),
-            ]
+            ])
         };
         for _ in 0..SAMPLE_ATTEMPTS {
             let goals = [point(rng), point(rng)];
@@ -164,6 +173,14 @@ impl Scene {
             }
         }
         Err(SceneError::SamplingFailed(SAMPLE_ATTEMPTS))
+    }
+
+    /// The scene with every coordinate [`observable`].
+    pub fn observable(mut self) -> Scene {
+        for p in self.positions.iter_mut().chain(self.goals.iter_mut()) {
+            *p = observable(*p);
+        }
+        self
     }
 
     /// Checks a given scene against the config: counts, finiteness, no overlaps, on the
@@ -210,9 +227,10 @@ impl Scene {
                 return Err(SceneError::OnRobotBase(i));
             }
             for (j, &q) in self.positions.iter().enumerate().skip(i + 1) {
-                // A hair of tolerance so scenes of exactly touching disks are accepted.
+                // A hair of tolerance so scenes of exactly touching disks are accepted, also
+                // once rounded to float32 (a few 1e-7 m on a 5 m table).
                 let d = dist(p, q);
-                if d < 2.0 * r - 1e-9 {
+                if d < 2.0 * r - 1e-6 {
                     return Err(SceneError::Overlap {
                         a: i,
                         b: j,

@@ -2,7 +2,7 @@
 
 use crate::config::PyConfig;
 use crate::conv;
-use crate::errors::{SceneError, ToPyErr};
+use crate::errors::{guard, Poison, SceneError, ToPyErr};
 use forearm_push_core::config::Config;
 use forearm_push_core::render::Renderer;
 use forearm_push_core::robot::timing::Timing;
@@ -25,29 +25,36 @@ pub struct PyTaskState {
 #[pymethods]
 impl PyTaskState {
     /// The snapshot as bytes (a versioned header, then the state bit-exact).
-    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
-        PyBytes::new(py, &self.state.to_bytes())
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        guard(|| Ok(PyBytes::new(py, &self.state.to_bytes())))
     }
 
     /// A snapshot from to_bytes(); bad bytes raise ValueError.
     #[staticmethod]
     fn from_bytes(data: &[u8]) -> PyResult<PyTaskState> {
-        let state = TaskState::from_bytes(data).map_err(ToPyErr::to_py)?;
-        Ok(PyTaskState { state })
+        guard(|| {
+            let state = TaskState::from_bytes(data).map_err(ToPyErr::to_py)?;
+            Ok(PyTaskState { state })
+        })
     }
 
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
         let from_bytes = slf.get_type().getattr("from_bytes")?;
-        Ok((from_bytes, (slf.get().to_bytes(slf.py()),)))
+        Ok((from_bytes, (slf.get().to_bytes(slf.py())?,)))
     }
 }
+
+/// Observation bounds: low, high.
+type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
 /// One sorting task: the Rust side of ForearmPushSortEnv.
 #[pyclass(name = "SortCore", module = "forearm_push._core")]
 pub struct PySortCore {
     task: Task,
+    /// Set by a panic mid-call, until a reset.
+    poison: Poison,
     /// `render()` frames, at `[render] width x height`.
     frames: Renderer,
     /// Pixel observations, at `[render] pixel_width x pixel_height`.
@@ -114,30 +121,35 @@ pub fn outcome_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, Py
     Ok(d)
 }
 
-impl PySortCore {
-    fn action(&self, action: i64) -> PyResult<forearm_push_core::task::Action> {
-        self.task.decode(action).map_err(ToPyErr::to_py)
-    }
-}
-
 #[pymethods]
 impl PySortCore {
+    /// A test hook: the next step panics halfway, as a bug would, to check that the panic
+    /// surfaces as a RuntimeError and the env refuses use until a reset.
+    fn _panic_next_step(&mut self) {
+        self.task.panic_next_step();
+    }
+
     #[new]
     fn new(config: PyRef<'_, PyConfig>) -> PyResult<PySortCore> {
         let r = &config.inner.render;
-        Ok(PySortCore {
-            task: Task::new(model(&config)?),
-            frames: renderer(r.width, r.height, &config.inner)?,
-            pixels: renderer(r.pixel_width, r.pixel_height, &config.inner)?,
+        guard(|| {
+            Ok(PySortCore {
+                task: Task::new(model(&config)?),
+                poison: Poison::default(),
+                frames: renderer(r.width, r.height, &config.inner)?,
+                pixels: renderer(r.pixel_width, r.pixel_height, &config.inner)?,
+            })
         })
     }
 
     /// A top-down frame (render.height, render.width, 3) uint8: table, goals, objects, the
     /// arm at home and the last action.
-    fn render<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray3<u8>> {
-        let mut rgb = Vec::new();
-        self.task.draw(&mut self.frames, &mut rgb);
-        image(py, rgb, &self.frames)
+    fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        self.poison.run(|| {
+            let mut rgb = Vec::new();
+            self.task.draw(&mut self.frames, &mut rgb);
+            Ok(image(py, rgb, &self.frames))
+        })
     }
 
     /// That many images of an action at render() size, the sweep animated, without
@@ -149,35 +161,44 @@ impl PySortCore {
         action: i64,
         frames: usize,
     ) -> PyResult<Vec<Bound<'py, PyArray3<u8>>>> {
-        let a = self.action(action)?;
-        let (task, renderer) = (&mut self.task, &mut self.frames);
-        let images = py.detach(|| task.animate(a, frames, renderer));
-        Ok(images
-            .into_iter()
-            .map(|rgb| image(py, rgb, &self.frames))
-            .collect())
+        self.poison.run(|| {
+            let a = self.task.decode(action).map_err(ToPyErr::to_py)?;
+            let (task, renderer) = (&mut self.task, &mut self.frames);
+            let images = py
+                .detach(|| task.animate(a, frames, renderer))
+                .map_err(ToPyErr::to_py)?;
+            Ok(images
+                .into_iter()
+                .map(|rgb| image(py, rgb, &self.frames))
+                .collect())
+        })
     }
 
     /// The pixel observation (render.pixel_height, render.pixel_width, 3) uint8.
-    fn pixels<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray3<u8>> {
-        let mut rgb = Vec::new();
-        self.task.draw(&mut self.pixels, &mut rgb);
-        image(py, rgb, &self.pixels)
+    fn pixels<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        self.poison.run(|| {
+            let mut rgb = Vec::new();
+            self.task.draw(&mut self.pixels, &mut rgb);
+            Ok(image(py, rgb, &self.pixels))
+        })
     }
 
     /// Pixel (column, row) of the world point (x, y) in render() frames, or in pixel
     /// observations when pixels=True.
     #[pyo3(signature = (x, y, pixels=false))]
-    fn to_pixel(&self, x: f64, y: f64, pixels: bool) -> (f64, f64) {
-        let r = if pixels { &self.pixels } else { &self.frames };
-        r.to_pixel([x, y])
+    fn to_pixel(&self, x: f64, y: f64, pixels: bool) -> PyResult<(f64, f64)> {
+        guard(|| {
+            let r = if pixels { &self.pixels } else { &self.frames };
+            Ok(r.to_pixel([x, y]))
+        })
     }
 
     /// Samples a new episode; a seed restarts the seed stream, None continues it.
     #[pyo3(signature = (seed=None))]
     fn reset(&mut self, py: Python<'_>, seed: Option<u64>) -> PyResult<()> {
         let task = &mut self.task;
-        py.detach(|| task.reset(seed)).map_err(ToPyErr::to_py)
+        self.poison
+            .reset(|| py.detach(|| task.reset(seed)).map_err(ToPyErr::to_py))
     }
 
     /// Starts from a given table (a seed restarts the seed stream): positions (n, 2), colours (n,) of 0 red / 1 blue, goals
@@ -214,7 +235,9 @@ impl PySortCore {
             colors,
             goals,
         };
-        self.task.reset_to(scene, seed).map_err(ToPyErr::to_py)
+        let task = &mut self.task;
+        self.poison
+            .reset(|| task.reset_to(scene, seed).map_err(ToPyErr::to_py))
     }
 
     /// Executes an action: (reward, terminated, truncated, info).
@@ -223,124 +246,137 @@ impl PySortCore {
         py: Python<'py>,
         action: i64,
     ) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
-        let task = &mut self.task;
-        let r = py.detach(|| task.step(action)).map_err(ToPyErr::to_py)?;
-        let info = outcome_dict(py, &r.outcome)?;
-        info.set_item("elapsed", self.task.elapsed())?;
-        info.set_item("sorted", self.task.sorted_count())?;
-        info.set_item("is_success", r.status == Status::Success)?;
-        info.set_item("termination", status_name(r.status))?;
-        Ok((r.reward, r.status != Status::Running, r.truncated, info))
+        self.poison.run(|| {
+            let task = &mut self.task;
+            let r = py.detach(|| task.step(action)).map_err(ToPyErr::to_py)?;
+            let info = outcome_dict(py, &r.outcome)?;
+            info.set_item("elapsed", self.task.elapsed())?;
+            info.set_item("sorted", self.task.sorted_count())?;
+            info.set_item("is_success", r.status == Status::Success)?;
+            info.set_item("termination", status_name(r.status))?;
+            Ok((r.reward, r.status != Status::Running, r.truncated, info))
+        })
     }
 
     /// What an action would do, without changing the task.
     fn predict<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<Bound<'py, PyDict>> {
-        let a = self.action(action)?;
-        let task = &mut self.task;
-        let outcome = py.detach(|| task.predict(a));
-        outcome_dict(py, &outcome)
+        self.poison.run(|| {
+            let a = self.task.decode(action).map_err(ToPyErr::to_py)?;
+            let task = &mut self.task;
+            let outcome = py.detach(|| task.predict(a));
+            outcome_dict(py, &outcome)
+        })
     }
 
     /// The state observation as a fresh float32 array.
-    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let mut out = vec![0.0f32; self.task.obs_len()];
-        self.task.write_obs(&mut out);
-        PyArray1::from_vec(py, out)
+    fn obs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.poison.run(|| {
+            let mut out = vec![0.0f32; self.task.obs_len()];
+            self.task.write_obs(&mut out);
+            Ok(PyArray1::from_vec(py, out))
+        })
     }
 
     /// Observation bounds (low, high) as float32 arrays.
-    fn obs_bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (low, high) = self.task.obs_bounds();
-        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    fn obs_bounds<'py>(&self, py: Python<'py>) -> PyResult<Bounds<'py>> {
+        guard(|| {
+            let (low, high) = self.task.obs_bounds();
+            Ok((PyArray1::from_vec(py, low), PyArray1::from_vec(py, high)))
+        })
     }
 
     /// The action mask: True where the action is valid now.
-    fn action_masks<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        let task = &mut self.task;
-        PyArray1::from_vec(py, py.detach(|| task.action_masks()))
+    fn action_masks<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        self.poison.run(|| {
+            let task = &mut self.task;
+            Ok(PyArray1::from_vec(py, py.detach(|| task.action_masks())))
+        })
     }
 
     /// Snapshot of the whole state.
-    fn get_state(&self) -> PyTaskState {
-        PyTaskState {
-            state: self.task.get_state(),
-        }
+    fn get_state(&self) -> PyResult<PyTaskState> {
+        self.poison.run(|| {
+            Ok(PyTaskState {
+                state: self.task.get_state(),
+            })
+        })
     }
 
-    /// Restores a snapshot.
+    /// Restores a snapshot (which, like a reset, makes a poisoned task usable again).
     fn set_state(&mut self, state: PyRef<'_, PyTaskState>) -> PyResult<()> {
-        self.task
-            .set_state(state.state.clone())
-            .map_err(ToPyErr::to_py)
+        let task = &mut self.task;
+        self.poison
+            .reset(|| task.set_state(state.state.clone()).map_err(ToPyErr::to_py))
     }
 
     /// Object centres, (n, 2).
     #[getter]
-    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        conv::points_array(py, &self.task.scene().positions)
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.poison
+            .run(|| Ok(conv::points_array(py, &self.task.scene().positions)))
     }
 
     /// Object colours, (n,): 0 red, 1 blue.
     #[getter]
-    fn colors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        let c: Vec<i64> = self
-            .task
-            .scene()
-            .colors
-            .iter()
-            .map(|c| c.index() as i64)
-            .collect();
-        PyArray1::from_vec(py, c)
+    fn colors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        self.poison.run(|| {
+            let c: Vec<i64> = self
+                .task
+                .scene()
+                .colors
+                .iter()
+                .map(|c| c.index() as i64)
+                .collect();
+            Ok(PyArray1::from_vec(py, c))
+        })
     }
 
     /// Goal centres, (2, 2): row 0 red, row 1 blue.
     #[getter]
-    fn goals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        conv::points_array(py, &self.task.scene().goals)
+    fn goals<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.poison
+            .run(|| Ok(conv::points_array(py, &self.task.scene().goals)))
     }
 
     /// Sum of object-to-own-goal-centre distances (m), the greedy planner's score.
     #[getter]
-    fn heuristic(&self) -> f64 {
-        self.task.heuristic()
+    fn heuristic(&self) -> PyResult<f64> {
+        self.poison.run(|| Ok(self.task.heuristic()))
     }
 
     /// Observation / action slots N.
     #[getter]
-    fn slots(&self) -> usize {
-        self.task.slots()
+    fn slots(&self) -> PyResult<usize> {
+        guard(|| Ok(self.task.slots()))
     }
 
     /// Length of the state observation.
     #[getter]
-    fn obs_len(&self) -> usize {
-        self.task.obs_len()
+    fn obs_len(&self) -> PyResult<usize> {
+        guard(|| Ok(self.task.obs_len()))
     }
 
     /// Steps this episode.
     #[getter]
-    fn steps(&self) -> usize {
-        self.task.steps()
+    fn steps(&self) -> PyResult<usize> {
+        self.poison.run(|| Ok(self.task.steps()))
     }
 
     /// Seconds this episode.
     #[getter]
-    fn elapsed(&self) -> f64 {
-        self.task.elapsed()
+    fn elapsed(&self) -> PyResult<f64> {
+        self.poison.run(|| Ok(self.task.elapsed()))
     }
 
     /// Sorted objects.
     #[getter]
-    fn sorted(&self) -> usize {
-        self.task.sorted_count()
+    fn sorted(&self) -> PyResult<usize> {
+        self.poison.run(|| Ok(self.task.sorted_count()))
     }
 
     /// None while running, else "success", "fallen" or "stuck".
     #[getter]
-    fn termination(&self) -> Option<&'static str> {
-        status_name(self.task.status())
+    fn termination(&self) -> PyResult<Option<&'static str>> {
+        self.poison.run(|| Ok(status_name(self.task.status())))
     }
 }

@@ -2,6 +2,7 @@
 
 use crate::config::PyConfig;
 use crate::env::model;
+use crate::errors::guard;
 use forearm_push_core::planner::{PickOrder, Planner, PlannerError, PlannerKind};
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -12,7 +13,8 @@ use rayon::prelude::*;
 /// "pick_place_greedy", "random" or "lookahead" (with depth and beam).
 #[pyclass(name = "Planner", module = "forearm_push._core")]
 pub struct PyPlanner {
-    /// One planner per worker thread; decisions are pure functions of (seed, observation).
+    /// One planner per worker thread; decisions are pure functions of (seed, observation), and
+    /// each loads its observation afresh, so a panic leaves no state behind to poison.
     workers: Vec<Planner>,
 }
 
@@ -50,12 +52,14 @@ impl PyPlanner {
                 )))
             }
         };
-        let m = model(&config)?;
-        let threads = rayon::current_num_threads().max(1);
-        let workers = (0..threads)
-            .map(|_| Planner::new(m.clone(), kind, seed).map_err(to_py))
-            .collect::<PyResult<Vec<_>>>()?;
-        Ok(PyPlanner { workers })
+        guard(|| {
+            let m = model(&config)?;
+            let threads = rayon::current_num_threads().max(1);
+            let workers = (0..threads)
+                .map(|_| Planner::new(m.clone(), kind, seed).map_err(to_py))
+                .collect::<PyResult<Vec<_>>>()?;
+            Ok(PyPlanner { workers })
+        })
     }
 
     /// Length of the state observations it decides on.
@@ -68,9 +72,11 @@ impl PyPlanner {
     fn decide(&mut self, py: Python<'_>, obs: PyReadonlyArray1<'_, f32>) -> PyResult<i64> {
         let obs = obs.as_slice()?.to_vec();
         let planner = &mut self.workers[0];
-        py.detach(|| planner.decide(&obs))
-            .map(or_zero)
-            .map_err(to_py)
+        guard(|| {
+            py.detach(|| planner.decide(&obs))
+                .map(or_zero)
+                .map_err(to_py)
+        })
     }
 
     /// The actions for a batch of observations (B, obs_len), decided in parallel.
@@ -83,17 +89,19 @@ impl PyPlanner {
         let rows: Vec<Vec<f32>> = arr.rows().into_iter().map(|r| r.to_vec()).collect();
         let workers = &mut self.workers;
         let chunk = rows.len().div_ceil(workers.len()).max(1);
-        let out: Result<Vec<Vec<i64>>, PlannerError> = py.detach(|| {
-            workers
-                .par_iter_mut()
-                .zip(rows.par_chunks(chunk))
-                .map(|(planner, rows)| {
-                    rows.iter()
-                        .map(|o| planner.decide(o).map(or_zero))
-                        .collect()
-                })
-                .collect()
-        });
+        let out: Result<Vec<Vec<i64>>, PlannerError> = guard(|| {
+            Ok(py.detach(|| {
+                workers
+                    .par_iter_mut()
+                    .zip(rows.par_chunks(chunk))
+                    .map(|(planner, rows)| {
+                        rows.iter()
+                            .map(|o| planner.decide(o).map(or_zero))
+                            .collect()
+                    })
+                    .collect()
+            }))
+        })?;
         let flat: Vec<i64> = out.map_err(to_py)?.into_iter().flatten().collect();
         Ok(PyArray1::from_vec(py, flat))
     }

@@ -2,7 +2,7 @@
 
 use crate::config::PyConfig;
 use crate::conv;
-use crate::errors::ToPyErr;
+use crate::errors::{guard, ToPyErr};
 use forearm_push_core::robot::timing::{ActionTiming, Infeasible, Timing};
 use forearm_push_core::robot::Ur5;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
@@ -52,19 +52,23 @@ impl PyUr5 {
     #[new]
     #[pyo3(signature = (config=None))]
     fn new(config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
-        let robot = match config.as_ref() {
-            Some(c) => Ur5::from_config(&c.inner.robot).map_err(ToPyErr::to_py)?,
-            None => Ur5::embedded(),
-        };
-        PyUr5::build(robot, config.as_deref())
+        guard(|| {
+            let robot = match config.as_ref() {
+                Some(c) => Ur5::from_config(&c.inner.robot).map_err(ToPyErr::to_py)?,
+                None => Ur5::embedded(),
+            };
+            PyUr5::build(robot, config.as_deref())
+        })
     }
 
     /// A UR5 loaded from a URDF file.
     #[staticmethod]
     #[pyo3(signature = (path, config=None))]
     fn from_urdf(path: PathBuf, config: Option<PyRef<'_, PyConfig>>) -> PyResult<PyUr5> {
-        let robot = Ur5::from_urdf_file(&path).map_err(ToPyErr::to_py)?;
-        PyUr5::build(robot, config.as_deref())
+        guard(|| {
+            let robot = Ur5::from_urdf_file(&path).map_err(ToPyErr::to_py)?;
+            PyUr5::build(robot, config.as_deref())
+        })
     }
 
     /// Pose of tool0 in base_link at joint angles q, as a (4, 4) array.
@@ -73,8 +77,10 @@ impl PyUr5 {
         py: Python<'py>,
         q: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = conv::joints("q", q)?;
-        Ok(conv::pose_array(py, &self.timing.robot().fk(&q)))
+        guard(|| {
+            let q = conv::joints("q", q)?;
+            Ok(conv::pose_array(py, &self.timing.robot().fk(&q)))
+        })
     }
 
     /// Pose of every link of the chain, by name.
@@ -83,12 +89,14 @@ impl PyUr5 {
         py: Python<'py>,
         q: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let q = conv::joints("q", q)?;
-        let d = PyDict::new(py);
-        for (name, pose) in self.timing.robot().link_poses(&q) {
-            d.set_item(name, conv::pose_array(py, &pose))?;
-        }
-        Ok(d)
+        guard(|| {
+            let q = conv::joints("q", q)?;
+            let d = PyDict::new(py);
+            for (name, pose) in self.timing.robot().link_poses(&q) {
+                d.set_item(name, conv::pose_array(py, &pose))?;
+            }
+            Ok(d)
+        })
     }
 
     /// Every IK solution within joint limits for the (4, 4) pose T, as a (k, 6) array.
@@ -98,10 +106,12 @@ impl PyUr5 {
         py: Python<'py>,
         T: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let target = conv::pose("T", T)?;
-        let sols = self.timing.robot().ik(&target);
-        let flat: Vec<f64> = sols.iter().flatten().copied().collect();
-        PyArray1::from_vec(py, flat).reshape([sols.len(), 6])
+        guard(|| {
+            let target = conv::pose("T", T)?;
+            let sols = self.timing.robot().ik(&target);
+            let flat: Vec<f64> = sols.iter().flatten().copied().collect();
+            PyArray1::from_vec(py, flat).reshape([sols.len(), 6])
+        })
     }
 
     /// The IK solution nearest q_ref, or None when T is unreachable.
@@ -112,13 +122,15 @@ impl PyUr5 {
         T: PyReadonlyArray2<'py, f64>,
         q_ref: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
-        let target = conv::pose("T", T)?;
-        let q_ref = conv::joints("q_ref", q_ref)?;
-        Ok(self
-            .timing
-            .robot()
-            .ik_nearest(&target, &q_ref)
-            .map(|q| PyArray1::from_slice(py, &q)))
+        guard(|| {
+            let target = conv::pose("T", T)?;
+            let q_ref = conv::joints("q_ref", q_ref)?;
+            Ok(self
+                .timing
+                .robot()
+                .ik_nearest(&target, &q_ref)
+                .map(|q| PyArray1::from_slice(py, &q)))
+        })
     }
 
     /// Duration of a synchronised joint move from q_a to q_b (s).
@@ -127,23 +139,33 @@ impl PyUr5 {
         q_a: PyReadonlyArray1<'_, f64>,
         q_b: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<f64> {
-        Ok(self
-            .timing
-            .move_time(&conv::joints("q_a", q_a)?, &conv::joints("q_b", q_b)?))
+        guard(|| {
+            Ok(self
+                .timing
+                .move_time(&conv::joints("q_a", q_a)?, &conv::joints("q_b", q_b)?))
+        })
     }
 
     /// The home configuration (tool above the home point, pointing down, elbow up).
     #[getter]
-    fn home<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, &self.timing.home())
+    fn home<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        guard(|| Ok(PyArray1::from_slice(py, &self.timing.home())))
     }
 
     /// Joint limits as a (6, 2) array of [lower, upper].
     #[getter]
-    fn joint_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let lim = self.timing.robot().joint_limits();
-        let flat: Vec<f64> = lim.iter().flat_map(|&(lo, hi)| [lo, hi]).collect();
-        PyArray1::from_vec(py, flat).reshape([6, 2]).expect("6 x 2")
+    fn joint_limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        guard(|| {
+            let lim = self.timing.robot().joint_limits();
+            let flat: Vec<f64> = lim.iter().flat_map(|&(lo, hi)| [lo, hi]).collect();
+            Ok(PyArray1::from_vec(py, flat).reshape([6, 2]).expect("6 x 2"))
+        })
+    }
+
+    /// An upper bound on the duration of any feasible pick&place, from the joint, speed and
+    /// gripper limits alone (s): the default per-object failure penalty.
+    fn pick_time_bound(&self) -> PyResult<f64> {
+        guard(|| Ok(self.timing.pick_time_bound()))
     }
 
     /// Timing of picking the object at p and placing it at q: a dict with 'feasible', then
@@ -154,10 +176,12 @@ impl PyUr5 {
         p: PyReadonlyArray1<'py, f64>,
         q: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        timing_dict(
-            py,
-            self.timing.pick(conv::point("p", p)?, conv::point("q", q)?),
-        )
+        guard(|| {
+            timing_dict(
+                py,
+                self.timing.pick(conv::point("p", p)?, conv::point("q", q)?),
+            )
+        })
     }
 
     /// Timing of a forearm sweep of the tool from s to e: a dict as pick_time returns.
@@ -167,9 +191,11 @@ impl PyUr5 {
         s: PyReadonlyArray1<'py, f64>,
         e: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        timing_dict(
-            py,
-            self.timing.push(conv::point("s", s)?, conv::point("e", e)?),
-        )
+        guard(|| {
+            timing_dict(
+                py,
+                self.timing.push(conv::point("s", s)?, conv::point("e", e)?),
+            )
+        })
     }
 }

@@ -2,10 +2,9 @@
 
 use crate::config::PyConfig;
 use crate::env::{model, renderer};
-use crate::errors::InvalidActionError;
+use crate::errors::{guard, task_exception, Poison};
 use forearm_push_core::batch::{Autoreset, Batch, BatchError};
 use forearm_push_core::render::Renderer;
-use forearm_push_core::task::TaskError;
 use numpy::{PyArray1, PyArray2, PyArray4, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -15,6 +14,8 @@ use pyo3::types::PyDict;
 #[pyclass(name = "Batch", module = "forearm_push._core")]
 pub struct PyBatch {
     batch: Batch,
+    /// Set by a panic mid-call, until a reset.
+    poison: Poison,
     /// `render()` frames.
     frames: Renderer,
     pixel_shape: [usize; 3],
@@ -29,10 +30,7 @@ type Results<'py> = (
 
 fn to_py(e: BatchError) -> PyErr {
     match &e {
-        BatchError::Env {
-            error: TaskError::ActionOutOfRange { .. } | TaskError::InvalidAction { .. },
-            ..
-        } => InvalidActionError::new_err(e.to_string()),
+        BatchError::Env { error, .. } => task_exception(error, e.to_string()),
         BatchError::ThreadPool { .. } => PyRuntimeError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
     }
@@ -69,63 +67,158 @@ impl PyBatch {
                 )))
             }
         };
-        if n_envs == 0 {
-            return Err(PyValueError::new_err("num_envs must be at least 1, got 0"));
-        }
-        let batch = Batch::new(model(&config)?, n_envs, threads, autoreset).map_err(to_py)?;
-        let r = &config.inner.render;
-        Ok(PyBatch {
-            batch,
-            frames: renderer(r.width, r.height, &config.inner)?,
-            pixel_shape: [r.pixel_height as usize, r.pixel_width as usize, 3],
+        guard(|| {
+            let batch = Batch::new(model(&config)?, n_envs, threads, autoreset).map_err(to_py)?;
+            let r = &config.inner.render;
+            Ok(PyBatch {
+                batch,
+                poison: Poison::default(),
+                frames: renderer(r.width, r.height, &config.inner)?,
+                pixel_shape: [r.pixel_height as usize, r.pixel_width as usize, 3],
+            })
         })
     }
 
     /// Resets every env; seeds[i] restarts env i's seed stream, None continues it.
     fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<u64>>) -> PyResult<()> {
         let batch = &mut self.batch;
-        py.detach(|| batch.reset(&seeds)).map_err(to_py)
+        self.poison
+            .reset(|| py.detach(|| batch.reset(&seeds)).map_err(to_py))
     }
 
     /// Steps every env (int64 actions, one per env).
     fn step(&mut self, py: Python<'_>, actions: PyReadonlyArray1<'_, i64>) -> PyResult<()> {
         let actions = actions.as_slice()?.to_vec();
         let batch = &mut self.batch;
-        py.detach(|| batch.step(&actions)).map_err(to_py)
+        self.poison
+            .run(|| py.detach(|| batch.step(&actions)).map_err(to_py))
     }
 
     /// Observations of the last call, (n, obs_len) float32 (a fresh copy).
-    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
-        rows(py, &self.batch.buffers().obs, self.batch.len())
+    fn obs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        self.poison
+            .run(|| Ok(rows(py, &self.batch.buffers().obs, self.batch.len())))
     }
 
     /// SameStep: the observations that ended episodes in the last step, (n, obs_len).
-    fn final_obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
-        rows(py, &self.batch.buffers().final_obs, self.batch.len())
+    fn final_obs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        self.poison
+            .run(|| Ok(rows(py, &self.batch.buffers().final_obs, self.batch.len())))
     }
 
     /// Action masks of the current states, (n, 2 N) bool (computed on first request).
-    fn action_masks<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
-        let n = self.batch.len();
-        let batch = &mut self.batch;
-        py.detach(|| {
-            batch.masks();
-        });
-        rows(py, &self.batch.buffers().masks, n)
+    fn action_masks<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<bool>>> {
+        self.poison.run(|| {
+            let n = self.batch.len();
+            let batch = &mut self.batch;
+            py.detach(|| {
+                batch.masks();
+            });
+            Ok(rows(py, &self.batch.buffers().masks, n))
+        })
     }
 
     /// Rewards, terminated and truncated flags of the last step.
-    fn results<'py>(&self, py: Python<'py>) -> Results<'py> {
-        let b = self.batch.buffers();
-        (
-            PyArray1::from_slice(py, &b.rewards),
-            PyArray1::from_slice(py, &b.terminated),
-            PyArray1::from_slice(py, &b.truncated),
-        )
+    fn results<'py>(&self, py: Python<'py>) -> PyResult<Results<'py>> {
+        self.poison.run(|| {
+            let b = self.batch.buffers();
+            Ok((
+                PyArray1::from_slice(py, &b.rewards),
+                PyArray1::from_slice(py, &b.terminated),
+                PyArray1::from_slice(py, &b.truncated),
+            ))
+        })
     }
 
     /// Per-env info arrays of the last call.
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.poison.run(|| self.info_dict(py))
+    }
+
+    /// Object centres of env i, (n_i, 2).
+    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.poison.run(|| {
+            let task = self
+                .batch
+                .tasks()
+                .get(i)
+                .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
+            Ok(crate::conv::points_array(py, &task.scene().positions))
+        })
+    }
+
+    /// Pixel observations of the last call, (n, h, w, 3) uint8 (with finals, the images
+    /// that ended episodes in the last same-step step); None without pixel observations.
+    #[pyo3(signature = (finals=false))]
+    fn pixels<'py>(
+        &self,
+        py: Python<'py>,
+        finals: bool,
+    ) -> PyResult<Option<Bound<'py, PyArray4<u8>>>> {
+        self.poison.run(|| {
+            let mut out = Vec::new();
+            if !self.batch.write_pixels(finals, &mut out) {
+                return Ok(None);
+            }
+            let [h, w, c] = self.pixel_shape;
+            Ok(Some(
+                PyArray1::from_vec(py, out)
+                    .reshape([self.batch.len(), h, w, c])
+                    .expect("n images"),
+            ))
+        })
+    }
+
+    /// Every env's render() frame, (n, height, width, 3) uint8.
+    fn render_frames<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray4<u8>>> {
+        self.poison.run(|| {
+            let mut out = Vec::new();
+            self.batch.render_frames(&mut self.frames, &mut out);
+            let (h, w) = (self.frames.height() as usize, self.frames.width() as usize);
+            Ok(PyArray1::from_vec(py, out)
+                .reshape([self.batch.len(), h, w, 3])
+                .expect("n frames"))
+        })
+    }
+
+    /// The info of a reset: each env's elapsed time and sorted count, (n,) arrays.
+    fn reset_info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.poison.run(|| {
+            let tasks = self.batch.tasks();
+            let elapsed: Vec<f64> = tasks.iter().map(|t| t.elapsed()).collect();
+            let sorted: Vec<u32> = tasks.iter().map(|t| t.sorted_count() as u32).collect();
+            let d = PyDict::new(py);
+            d.set_item("elapsed", PyArray1::from_vec(py, elapsed))?;
+            d.set_item("sorted", PyArray1::from_vec(py, sorted))?;
+            Ok(d)
+        })
+    }
+
+    /// A test hook: env i's next step panics halfway inside the thread pool, as a bug
+    /// would, to check that the panic surfaces as a RuntimeError and the batch refuses use
+    /// until a reset.
+    fn _panic_next_step(&mut self, i: usize) -> PyResult<()> {
+        if self.batch.panic_next_step(i) {
+            Ok(())
+        } else {
+            Err(PyValueError::new_err(format!("env index {i} out of range")))
+        }
+    }
+
+    /// Number of envs.
+    fn __len__(&self) -> PyResult<usize> {
+        guard(|| Ok(self.batch.len()))
+    }
+
+    /// Threads in the pool.
+    #[getter]
+    fn threads(&self) -> PyResult<usize> {
+        guard(|| Ok(self.batch.threads()))
+    }
+}
+
+impl PyBatch {
+    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let b = self.batch.buffers();
         let d = PyDict::new(py);
         d.set_item("duration", PyArray1::from_slice(py, &b.duration))?;
@@ -139,63 +232,5 @@ impl PyBatch {
         d.set_item("reset", PyArray1::from_slice(py, &b.reset))?;
         d.set_item("status", PyArray1::from_slice(py, &b.status))?;
         Ok(d)
-    }
-
-    /// The info of a reset: each env's elapsed time and sorted count, (n,) arrays.
-    fn reset_info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let tasks = self.batch.tasks();
-        let elapsed: Vec<f64> = tasks.iter().map(|t| t.elapsed()).collect();
-        let sorted: Vec<u32> = tasks.iter().map(|t| t.sorted_count() as u32).collect();
-        let d = PyDict::new(py);
-        d.set_item("elapsed", PyArray1::from_vec(py, elapsed))?;
-        d.set_item("sorted", PyArray1::from_vec(py, sorted))?;
-        Ok(d)
-    }
-
-    /// Object centres of env i, (n_i, 2).
-    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let task = self
-            .batch
-            .tasks()
-            .get(i)
-            .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
-        Ok(crate::conv::points_array(py, &task.scene().positions))
-    }
-
-    /// Pixel observations of the last call, (n, h, w, 3) uint8 (with finals, the images
-    /// that ended episodes in the last same-step step); None without pixel observations.
-    #[pyo3(signature = (finals=false))]
-    fn pixels<'py>(&self, py: Python<'py>, finals: bool) -> Option<Bound<'py, PyArray4<u8>>> {
-        let mut out = Vec::new();
-        if !self.batch.write_pixels(finals, &mut out) {
-            return None;
-        }
-        let [h, w, c] = self.pixel_shape;
-        Some(
-            PyArray1::from_vec(py, out)
-                .reshape([self.batch.len(), h, w, c])
-                .expect("n images"),
-        )
-    }
-
-    /// Every env's render() frame, (n, height, width, 3) uint8.
-    fn render_frames<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray4<u8>> {
-        let mut out = Vec::new();
-        self.batch.render_frames(&mut self.frames, &mut out);
-        let (h, w) = (self.frames.height() as usize, self.frames.width() as usize);
-        PyArray1::from_vec(py, out)
-            .reshape([self.batch.len(), h, w, 3])
-            .expect("n frames")
-    }
-
-    /// Number of envs.
-    fn __len__(&self) -> usize {
-        self.batch.len()
-    }
-
-    /// Threads in the pool.
-    #[getter]
-    fn threads(&self) -> usize {
-        self.batch.threads()
     }
 }

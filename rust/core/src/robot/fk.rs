@@ -149,7 +149,7 @@ impl<'a> FkMemo<'a> {
 
 /// `t = t * Rz(angle)`: the quaternion product with (cos, 0, 0, sin) of the half angle.
 fn rotate_z(t: &mut Isometry3<f64>, angle: f64) {
-    let (s, c) = (0.5 * angle).sin_cos();
+    let (s, c) = libm::sincos(0.5 * angle);
     let r = t.rotation.quaternion();
     let (w, x, y, z) = (r.w, r.i, r.j, r.k);
     t.rotation = UnitQuaternion::new_unchecked(Quaternion::new(

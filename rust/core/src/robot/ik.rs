@@ -136,7 +136,7 @@ impl Line {
 
 /// The signed angle turning `from` into `to` about `axis` (all perpendicular to `axis`).
 fn angle_about(from: &Vector3<f64>, to: &Vector3<f64>, axis: &Vector3<f64>) -> f64 {
-    from.cross(to).dot(axis).atan2(from.dot(to))
+    libm::atan2(from.cross(to).dot(axis), from.dot(to))
 }
 
 /// A frame from its x and z axes (orthonormal) and origin.
@@ -154,7 +154,7 @@ fn frame(x: Vector3<f64>, z: Vector3<f64>, origin: Vector3<f64>) -> Isometry3<f6
 pub(crate) fn pose_close(a: &Isometry3<f64>, b: &Isometry3<f64>, tol: f64) -> bool {
     let dp = (a.translation.vector - b.translation.vector).norm_squared();
     let half_sin = (a.rotation.inverse() * b.rotation).imag().norm_squared();
-    let max_half_sin = (0.5 * tol).sin();
+    let max_half_sin = libm::sin(0.5 * tol);
     dp < tol * tol && half_sin < max_half_sin * max_half_sin
 }
 
@@ -175,7 +175,7 @@ fn check_parallel(lines: &[Line; 6], names: &[String; 6], k: usize) -> Result<()
                 "its axis must be parallel to `{}`'s (the closed form needs joints 2, 3 and 4 \
                  parallel), but they are {:.3e} rad apart",
                 names[k - 1],
-                sin.asin()
+                libm::asin(sin)
             ),
         ));
     }
@@ -196,7 +196,7 @@ fn check_meets_at_right_angle(
             format!(
                 "its axis must be perpendicular to `{}`'s, but the angle between them is {:.9} rad",
                 names[k - 1],
-                cos.acos()
+                libm::acos(cos)
             ),
         ));
     }
@@ -394,18 +394,18 @@ impl UrGeometry {
             return out; // the wrist point is inside the cylinder of radius |d4| about axis 1
         }
         let root = disc.max(0.0).sqrt();
-        let phi = p5.y.atan2(p5.x);
+        let phi = libm::atan2(p5.y, p5.x);
         // The second branch of each pair is the first mirrored, so it reuses its atan2 (the
         // hot spot): atan2(d4, -r) = pi - atan2(d4, r), atan2(-s, c) = -atan2(s, c), and
         // atan2(-y, -x) = atan2(y, x) + pi.
-        let alpha = p.d4.atan2(root);
+        let alpha = libm::atan2(p.d4, root);
         for t1 in [phi + alpha, phi + PI - alpha] {
-            let (s1, c1) = t1.sin_cos();
+            let (s1, c1) = libm::sincos(t1);
             let z1 = Vector3::new(s1, -c1, 0.0);
             let x1 = Vector3::new(c1, s1, 0.0);
             let (nz, oz, az) = (n.dot(&z1), o.dot(&z1), a.dot(&z1));
             let s5_abs = (nz * nz + oz * oz).sqrt();
-            let t5_up = s5_abs.atan2(az);
+            let t5_up = libm::atan2(s5_abs, az);
             // Joint 2's origin is (0, 0, d1); axis 2 is z1, so the arm plane is (x1, base z).
             let arm_point = p5 - z1 * p.d4 - Vector3::new(0.0, 0.0, p.d1);
             let singular = s5_abs < WRIST_SINGULAR;
@@ -413,12 +413,12 @@ impl UrGeometry {
                 let preferred = p.sign[5] * q6_free + p.offset[5];
                 self.singular_theta6(&n, &o, &arm_point, &x1, preferred)
             } else {
-                (-oz).atan2(nz)
+                libm::atan2(-oz, nz)
             };
-            let (s6, c6) = t6_up.sin_cos();
+            let (s6, c6) = libm::sincos(t6_up);
             let z4_up = -(n * s6 + o * c6);
             let x4_up = z1.cross(&z4_up);
-            let t234_up = x4_up.z.atan2(x4_up.dot(&x1)); // y1 = base z
+            let t234_up = libm::atan2(x4_up.z, x4_up.dot(&x1)); // y1 = base z
             for wrist_up in [true, false] {
                 // Flipping the wrist turns theta6, hence frame 4, by pi (not when singular:
                 // theta6 is chosen, the same for both).
@@ -438,12 +438,12 @@ impl UrGeometry {
                 }
                 let c3 = c3.clamp(-1.0, 1.0);
                 let s3_abs = (1.0 - c3 * c3).sqrt();
-                let t3_up = s3_abs.atan2(c3);
+                let t3_up = libm::atan2(s3_abs, c3);
                 for elbow in [1.0, -1.0] {
                     let (s3, t3) = (elbow * s3_abs, elbow * t3_up);
                     // t2 = arg(x + iy) - arg(a2 + a3 e^(i t3)), as one atan2.
                     let (re, im) = (p.a2 + p.a3 * c3, p.a3 * s3);
-                    let t2 = (y * re - x * im).atan2(x * re + y * im);
+                    let t2 = libm::atan2(y * re - x * im, x * re + y * im);
                     let theta = [t1, t2, t3, t234 - t2 - t3, t5, t6];
                     out.push(std::array::from_fn(|i| {
                         p.sign[i] * (theta[i] - p.offset[i])
@@ -476,8 +476,8 @@ impl UrGeometry {
         let (a, b) = (wx * nx + wy * ny, wx * ox + wy * oy);
         // |wrist-1 point|^2 = k + span cos(t6 - psi).
         let k = wx * wx + wy * wy + p.d5 * p.d5;
-        let mut span = 2.0 * p.d5 * a.hypot(b);
-        let mut psi = a.atan2(b);
+        let mut span = 2.0 * p.d5 * libm::hypot(a, b);
+        let mut psi = libm::atan2(a, b);
         if span < 0.0 {
             span = -span;
             psi += PI;
@@ -488,8 +488,8 @@ impl UrGeometry {
             return preferred; // the circle is a point: every theta6 is equally (in)feasible
         }
         // Feasible: |phi| in [lo, hi], phi = t6 - psi.
-        let lo = ((r_max_sq - k) / span).clamp(-1.0, 1.0).acos();
-        let hi = ((r_min_sq - k) / span).clamp(-1.0, 1.0).acos();
+        let lo = libm::acos(((r_max_sq - k) / span).clamp(-1.0, 1.0));
+        let hi = libm::acos(((r_min_sq - k) / span).clamp(-1.0, 1.0));
         let tau = std::f64::consts::TAU;
         let phi = preferred - psi;
         let phi = phi - tau * (phi / tau).round();

@@ -119,7 +119,8 @@ pub struct Timing {
 
 /// Tool pointing down (tool z = -world z), its x axis along the horizontal angle `yaw`.
 pub fn down_pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    let tool_x = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let (sin, cos) = libm::sincos(yaw);
+    let tool_x = Vector3::new(cos, sin, 0.0);
     let tool_z = Vector3::new(0.0, 0.0, -1.0);
     frame(Vector3::new(x, y, z), tool_x, tool_z)
 }
@@ -150,7 +151,7 @@ impl Timing {
         let vmax = std::array::from_fn(|j| cfg.max_joint_velocity.min(urdf_v[j]) * s);
         let amax = cfg.max_joint_acceleration * s;
         let [hx, hy, hz] = cfg.home;
-        let pose = down_pose(hx, hy, hz, hy.atan2(hx));
+        let pose = down_pose(hx, hy, hz, libm::atan2(hy, hx));
         let home =
             elbow_up(&robot, &robot.ik(&pose))?.ok_or(TimingError::HomeUnreachable(cfg.home))?;
         Ok(Timing {
@@ -300,12 +301,41 @@ impl Timing {
         Ok([self.joint_move(motion, from, &q_above), down])
     }
 
+    /// An upper bound on the duration of any feasible pick&place ([`Timing::pick`]), from
+    /// the limits alone (s). Each of its three joint moves turns every joint by at most its
+    /// range (the limits, a few ulps of slack; 4 pi for a continuous joint, whose IK values
+    /// are wrapped within pi of home or of the previous waypoint), and a synchronised move
+    /// lasts as long as its slowest joint's trapezoid, which grows with the distance. Each
+    /// of its four vertical Cartesian segments takes, per sample step, the step at the tool
+    /// speed or the largest joint step a segment allows (`max_joint_step`) at the slowest
+    /// joint's velocity, whichever is longer. Then the gripper's two times.
+    pub fn pick_time_bound(&self) -> f64 {
+        let limits = self.robot.joint_limits();
+        let joint_move = (0..6)
+            .map(|j| {
+                let (lo, hi) = limits[j];
+                let range = if (hi - lo).is_finite() {
+                    hi - lo + 1e-9
+                } else {
+                    4.0 * std::f64::consts::PI
+                };
+                Trapezoid::new(range, self.vmax[j], self.amax).duration()
+            })
+            .fold(0.0, f64::max);
+        let c = &self.cfg;
+        let steps = (c.approach_samples - 1) as f64;
+        let slowest = self.vmax.iter().copied().fold(f64::INFINITY, f64::min);
+        let vertical =
+            steps * (c.approach_height / steps / c.cartesian_speed).max(c.max_joint_step / slowest);
+        3.0 * joint_move + 4.0 * vertical + c.gripper_close + c.gripper_open
+    }
+
     /// Timing of pick(object at `p`) and place at `q`, both on the table plane.
     /// home -> above p -> descend -> close -> lift -> above q -> descend -> open -> lift -> home.
     pub fn pick(&self, p: [f64; 2], q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
         let c = &self.cfg;
         let z_above = c.grasp_height + c.approach_height;
-        let grasp = down_pose(p[0], p[1], z_above, p[1].atan2(p[0]));
+        let grasp = down_pose(p[0], p[1], z_above, libm::atan2(p[1], p[0]));
         let [to, down] = self.approach(
             &self.home,
             Motion::ToApproach,
@@ -313,7 +343,7 @@ impl Timing {
             Waypoint::Approach,
             Waypoint::Contact,
         )?;
-        let place = down_pose(q[0], q[1], z_above, q[1].atan2(q[0]));
+        let place = down_pose(q[0], q[1], z_above, libm::atan2(q[1], q[0]));
         let [transfer, down2] = self.approach(
             &to.end(),
             Motion::Transfer,
@@ -342,7 +372,7 @@ impl Timing {
     pub fn push(&self, s: [f64; 2], e: [f64; 2]) -> Result<ActionTiming, Infeasible> {
         let c = &self.cfg;
         let (dx, dy) = (e[0] - s[0], e[1] - s[1]);
-        let length = dx.hypot(dy);
+        let length = libm::hypot(dx, dy);
         if length.is_nan() || length <= 1e-9 {
             return Err(Infeasible::DegenerateSweep);
         }
@@ -553,6 +583,26 @@ mod tests {
             assert!(across.abs() < 2e-3, "{across}");
             assert!((p.z - m.config().push_height).abs() < 2e-3, "{}", p.z);
         }
+    }
+
+    #[test]
+    fn the_pick_bound_bounds_every_pick_on_the_table() {
+        use rand::{RngExt, SeedableRng};
+        let m = model();
+        let bound = m.pick_time_bound();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut point = || [rng.random_range(-1.0..0.0), rng.random_range(-0.8..0.8)];
+        let (mut feasible, mut longest) = (0, 0.0f64);
+        for _ in 0..3000 {
+            if let Ok(t) = m.pick(point(), point()) {
+                feasible += 1;
+                longest = longest.max(t.total());
+            }
+        }
+        assert!(feasible > 500, "{feasible} feasible picks");
+        assert!(longest < bound, "{longest} s >= the bound {bound} s");
+        // Loose, as a bound from the limits alone is, but the same order as a real pick.
+        assert!(bound < 5.0 * longest, "{bound} s against {longest} s");
     }
 
     #[test]

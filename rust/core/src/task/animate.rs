@@ -1,9 +1,12 @@
 //! Frames of the task: the table as it stands, and an action's sweep animated.
 
-use super::{Action, Plan, Task};
+use super::{Action, Plan, Task, TaskError};
 use crate::push::PushPlan;
 use crate::render::{Overlay, Renderer};
 use crate::scene::Scene;
+
+/// Most frames of one animation: each costs a push simulation and an image.
+pub const MAX_FRAMES: usize = 1000;
 
 impl Task {
     /// Draws the table, the arm at home and the last action into `out` (RGB bytes).
@@ -16,7 +19,8 @@ impl Task {
         renderer.render_rgb(&self.state.scene, &arm, &self.state.last, out);
     }
 
-    /// Frames of `action` for an animation, without changing the task: `frames` RGB images
+    /// Frames of `action` for an animation, without changing the task: `frames` (1 to
+    /// [`MAX_FRAMES`]) RGB images
     /// of its sweep, pusher drawn where it is, the last one the executed outcome (a pick or
     /// an invalid action gives that one image). Frame k shows the sweep cut at fraction
     /// k / frames and settled: objects stop within millimetres once contact ends, so it
@@ -26,8 +30,10 @@ impl Task {
         action: Action,
         frames: usize,
         renderer: &mut Renderer,
-    ) -> Vec<Vec<u8>> {
-        let frames = frames.max(1);
+    ) -> Result<Vec<Vec<u8>>, TaskError> {
+        if !(1..=MAX_FRAMES).contains(&frames) {
+            return Err(TaskError::FrameCount(frames));
+        }
         let outcome = self.predict(action);
         let arm = self
             .model
@@ -49,10 +55,10 @@ impl Task {
                 _ => Overlay::None,
             };
             table.positions = outcome.positions;
-            return vec![image(&table, overlay)];
+            return Ok(vec![image(&table, overlay)]);
         };
         let mut positions = Vec::new();
-        (1..=frames)
+        Ok((1..=frames)
             .map(|k| {
                 let cut = PushPlan {
                     end: sweep.centre_at(k as f64 / frames as f64 * sweep.length()),
@@ -73,6 +79,6 @@ impl Task {
                 };
                 image(&table, overlay)
             })
-            .collect()
+            .collect())
     }
 }

@@ -12,11 +12,12 @@ mod obs;
 mod plan;
 mod state;
 
+pub use animate::MAX_FRAMES;
 use plan::PlanCache;
 pub use plan::{Invalid, Plan};
 pub use state::{SnapshotError, TaskState};
 
-use crate::config::{Config, InvalidAction};
+use crate::config::{Config, FailurePenalty, InvalidAction};
 use crate::execute::{Engine, Planar};
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
@@ -70,6 +71,9 @@ pub enum TaskError {
         /// Slots of this task.
         task: usize,
     },
+    /// An animation of no frames, or of more than [`MAX_FRAMES`].
+    #[error("frames = {0} is out of range: in [1, {MAX_FRAMES}]")]
+    FrameCount(usize),
     /// The episode has ended: call reset.
     #[error("the episode has ended: call reset() before step()")]
     EpisodeOver,
@@ -113,12 +117,23 @@ pub enum Status {
     Stuck,
 }
 
+impl Status {
+    /// True when the episode ended without sorting everything.
+    pub fn is_failure(self) -> bool {
+        match self {
+            Status::Running | Status::Success => false,
+            Status::Fallen | Status::Stuck => true,
+        }
+    }
+}
+
 /// The result of a step, as the environment reports it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepResult {
     /// What the action did.
     pub outcome: Outcome,
-    /// Reward: minus the duration, plus the optional terms.
+    /// Reward: minus the duration, plus the optional terms, minus the failure penalty if
+    /// the step failed the episode.
     pub reward: f64,
     /// Episode status after the step.
     pub status: Status,
@@ -140,6 +155,8 @@ pub struct Task {
     model: Arc<Model>,
     planar: Planar,
     state: TaskState,
+    /// Set by [`Task::panic_next_step`].
+    test_panic: bool,
 }
 
 /// Sum of each object's distance to its goal centre (m): the paper's heuristic.
@@ -178,7 +195,15 @@ impl Task {
             model,
             planar,
             state,
+            test_panic: false,
         }
+    }
+
+    /// A test hook: the next [`Task::step`] panics halfway, its table changed and its
+    /// counters not, as a bug would leave it. The tests of the Python binding use it to
+    /// check that panics surface as exceptions and leave no half-stepped env in use.
+    pub fn panic_next_step(&mut self) {
+        self.test_panic = true;
     }
 
     /// The shared model.
@@ -223,8 +248,18 @@ impl Task {
     /// Starts an episode: a random object count and scene, as configured. `Some(seed)`
     /// restarts the task's seed stream; `None` draws the episode from where it stands, so
     /// a run of resets is a pure function of the last seed given. A sampled table on which
-    /// no action is valid is drawn again.
+    /// no action is valid is drawn again. On an error (no table could be sampled, or none
+    /// was playable) the task is left as it was, its seed stream included.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<(), TaskError> {
+        let before = self.checkpoint();
+        let drawn = self.draw_episode(seed);
+        if drawn.is_err() {
+            self.restore(before);
+        }
+        drawn
+    }
+
+    fn draw_episode(&mut self, seed: Option<u64>) -> Result<(), TaskError> {
         let mut rng = self.episode_rng(seed);
         for _ in 0..RESET_ATTEMPTS {
             let [lo, hi] = self.config().scene.n_objects;
@@ -239,10 +274,12 @@ impl Task {
         Err(SceneError::Unplayable.into())
     }
 
-    /// Starts an episode from a given table; the seed stream (as in [`Task::reset`]) drives
-    /// the place points. A table that is invalid, already sorted, or on which no action is
+    /// Starts an episode from a given table, its coordinates rounded to float32 (see
+    /// [`crate::scene::observable`]); the seed stream (as in [`Task::reset`]) drives the place
+    /// points. A table that is invalid, already sorted, or on which no action is
     /// valid is rejected and leaves the task as it was.
     pub fn reset_to(&mut self, scene: Scene, seed: Option<u64>) -> Result<(), TaskError> {
+        let scene = scene.observable();
         scene.validate(&self.config().scene, self.config().robot.base_radius)?;
         let before = self.state.clone();
         let rng = self.episode_rng(seed);
@@ -283,6 +320,20 @@ impl Task {
             plans: PlanCache::default(),
         };
         self.state.status = self.status_now();
+    }
+
+    /// Seconds a failed episode costs per object (`task.failure_penalty`): by default the
+    /// bound on any pick&place ([`Timing::pick_time_bound`]).
+    pub fn failure_penalty_per_object(&self) -> f64 {
+        match self.config().task.failure_penalty {
+            FailurePenalty::Auto => self.model.timing.pick_time_bound(),
+            FailurePenalty::Seconds(s) => s,
+        }
+    }
+
+    /// Objects not in their goal.
+    fn unsorted_count(&self) -> usize {
+        self.state.scene.len() - self.sorted_count()
     }
 
     /// True when object `i` is inside its goal region.
@@ -406,6 +457,7 @@ impl Task {
         let model = Arc::clone(&self.model);
         let task = &model.config.task;
         let h_before = heuristic(&self.state.scene, &self.state.scene.positions);
+        let unsorted_before = self.unsorted_count();
         let h_after = heuristic(&self.state.scene, &outcome.positions);
         let mut reward = -outcome.duration + task.progress_weight * (h_before - h_after);
         let changed = outcome.valid();
@@ -427,6 +479,9 @@ impl Task {
             Err(_) => {}
         }
         self.state.scene.positions.clone_from(&outcome.positions);
+        if std::mem::take(&mut self.test_panic) {
+            panic!("test panic: Task::panic_next_step() was called");
+        }
         self.state.steps += 1;
         self.state.elapsed += outcome.duration;
         if changed {
@@ -436,6 +491,14 @@ impl Task {
         self.state.status = self.status_now();
         if self.state.status == Status::Success {
             reward += task.success_bonus;
+        }
+        // Charged for every object unsorted before or after the step, whichever are more:
+        // with the default per-object bound, the failing step then returns less than
+        // finishing by pick&place from where it was chosen, and less than finishing from
+        // where it ended.
+        if self.state.status.is_failure() {
+            let unsorted = unsorted_before.max(self.unsorted_count());
+            reward -= unsorted as f64 * self.failure_penalty_per_object();
         }
         Ok(StepResult {
             outcome,

@@ -73,7 +73,7 @@ impl Task {
             high.extend([bx[1], by[1], 1.0, 1.0]);
             if self.config().task.state_layout == StateLayout::GoalRelative {
                 low.extend([-span_x, -span_y, 0.0, 0.0]);
-                high.extend([span_x, span_y, span_x.hypot(span_y), 1.0]);
+                high.extend([span_x, span_y, libm::hypotf(span_x, span_y), 1.0]);
             }
         }
         for _ in 0..2 {
@@ -103,7 +103,7 @@ impl Task {
                 let goal = s.goal_of(i);
                 o[4] = o[0] - goal[0] as f32;
                 o[5] = o[1] - goal[1] as f32;
-                o[6] = o[4].hypot(o[5]);
+                o[6] = libm::hypotf(o[4], o[5]);
                 o[7] = f32::from(u8::from(self.is_sorted(i)));
             }
         }

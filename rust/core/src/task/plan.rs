@@ -5,7 +5,7 @@
 use super::{Action, ActionKind, Task};
 use crate::push::{self, PushPlan};
 use crate::robot::timing::{ActionTiming, Infeasible};
-use crate::scene::{dist, on_table};
+use crate::scene::{dist, observable, on_table};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -176,7 +176,8 @@ impl Task {
             // Uniform in the disk: the square root keeps the density even.
             let rho = (radius - PLACE_INSET) * rng.random::<f64>().sqrt();
             let phi = std::f64::consts::TAU * rng.random::<f64>();
-            let q = [goal[0] + rho * phi.cos(), goal[1] + rho * phi.sin()];
+            let (sin, cos) = libm::sincos(phi);
+            let q = observable([goal[0] + rho * cos, goal[1] + rho * sin]);
             if free(q) {
                 if let Some(plan) = try_place(q) {
                     return Ok(plan);
@@ -188,8 +189,8 @@ impl Task {
         let cells = (radius / step).floor() as i64;
         let mut grid: Vec<[f64; 2]> = (-cells..=cells)
             .flat_map(|a| (-cells..=cells).map(move |b| [a as f64 * step, b as f64 * step]))
-            .filter(|o| o[0].hypot(o[1]) <= radius - PLACE_INSET)
-            .map(|o| [goal[0] + o[0], goal[1] + o[1]])
+            .filter(|o| libm::hypot(o[0], o[1]) <= radius - PLACE_INSET)
+            .map(|o| observable([goal[0] + o[0], goal[1] + o[1]]))
             .filter(|&q| free(q))
             .collect();
         for k in 0..grid.len().min(PLACEMENT_GRID_TRIES) {

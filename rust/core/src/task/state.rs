@@ -147,6 +147,15 @@ impl Task {
         Ok(())
     }
 
+    /// A snapshot without the plan cache, to roll back to: cheaper than
+    /// [`Task::get_state`], and restoring it gives the same future, plans being pure.
+    pub fn checkpoint(&mut self) -> TaskState {
+        let plans = std::mem::take(&mut self.state.plans);
+        let out = self.state.clone();
+        self.state.plans = plans;
+        out
+    }
+
     /// Restores a snapshot this task took itself.
     pub(crate) fn restore(&mut self, state: TaskState) {
         self.state = state;
