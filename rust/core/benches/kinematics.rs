@@ -40,6 +40,10 @@ fn kinematics(c: &mut Criterion) {
             ur5.ik_nearest(black_box(&poses[i]), black_box(&q_ref))
         })
     });
+    // One configuration of the collision check: every link against the table and the base.
+    c.bench_function("first_contact", |b| {
+        b.iter(|| ur5.first_contact(black_box(&qs[next()]), black_box(0.01)))
+    });
 }
 
 criterion_group!(benches, kinematics);

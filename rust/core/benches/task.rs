@@ -90,6 +90,15 @@ fn durations(c: &mut Criterion) {
     c.bench_function("push_duration", |b| {
         b.iter(|| black_box(timing.push(black_box([-0.5, 0.1]), black_box([-0.3, -0.1]))))
     });
+    // The collision check's share of those: the whole trajectory, every configuration.
+    let pick = timing.pick([-0.45, 0.12], [-0.32, -0.2]).unwrap();
+    c.bench_function("pick_collision_check", |b| {
+        b.iter(|| black_box(timing.check(black_box(&pick))))
+    });
+    let push = timing.push([-0.5, 0.1], [-0.3, -0.1]).unwrap();
+    c.bench_function("push_collision_check", |b| {
+        b.iter(|| black_box(timing.check(black_box(&push))))
+    });
 }
 
 criterion_group!(benches, durations, steps, decisions);

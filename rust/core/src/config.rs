@@ -72,6 +72,9 @@ pub struct RobotConfig {
     pub urdf: String,
     /// Radius of the robot base obstacle at the origin (m).
     pub base_radius: f64,
+    /// A gripper box at the flange: its size along tool0's x, y, z (m), reaching z out of
+    /// the flange; zeros for none (as the URDF).
+    pub gripper: [f64; 3],
 }
 
 /// `[timing]`: the arm's motion limits and the durations of each motion.
@@ -105,6 +108,13 @@ pub struct TimingConfig {
     /// Largest joint change between consecutive segment samples before the segment is
     /// declared discontinuous (rad).
     pub max_joint_step: f64,
+    /// Check every configuration of an action's trajectory against the table and the base
+    /// (false: the kinematic model alone, as before the check existed).
+    pub check_collisions: bool,
+    /// Clearance every link's collision shape keeps from the table plane and the base (m).
+    pub collision_margin: f64,
+    /// Largest joint change between checked configurations along a joint path (rad).
+    pub collision_step: f64,
 }
 
 /// `[scene]`: the table, its objects and goals.
@@ -518,7 +528,8 @@ impl Config {
             MAX_EXTENT,
             "m: the table's size sets the longest sweep",
         );
-        let floats: [(&str, f64, Rule); 38] = [
+        const GRIPPER: Rule = Rule::Between(0.0, MAX_GRIPPER, "m");
+        let floats: [(&str, f64, Rule); 43] = [
             (
                 "robot.base_radius",
                 self.robot.base_radius,
@@ -549,6 +560,27 @@ impl Config {
             ("timing.home[1]", t.home[1], Rule::Any),
             ("timing.home[2]", t.home[2], Rule::Positive),
             ("timing.max_joint_step", t.max_joint_step, Rule::Positive),
+            (
+                "timing.collision_margin",
+                t.collision_margin,
+                Rule::Between(
+                    0.0,
+                    MAX_COLLISION_MARGIN,
+                    "m: more keeps the tool off the grasp and sweep heights",
+                ),
+            ),
+            (
+                "timing.collision_step",
+                t.collision_step,
+                Rule::Between(
+                    MIN_COLLISION_STEP,
+                    MAX_COLLISION_STEP,
+                    "rad: it sets how many configurations a move checks",
+                ),
+            ),
+            ("robot.gripper[0]", self.robot.gripper[0], GRIPPER),
+            ("robot.gripper[1]", self.robot.gripper[1], GRIPPER),
+            ("robot.gripper[2]", self.robot.gripper[2], GRIPPER),
             ("scene.object_radius", s.object_radius, Rule::Positive),
             ("scene.object_mass", s.object_mass, Rule::Positive),
             ("scene.workspace_x[0]", s.workspace_x[0], EXTENT),
@@ -678,6 +710,14 @@ impl Config {
                 return Err(out_of_range(key, value, "in [1, 4096]"));
             }
         }
+        let g = self.robot.gripper;
+        if g.contains(&0.0) && g != [0.0; 3] {
+            return Err(out_of_range(
+                "robot.gripper",
+                format!("{g:?}"),
+                "three positive sizes, or [0, 0, 0] for no gripper",
+            ));
+        }
         let [lo, hi] = s.n_objects;
         if lo < 1 || lo > hi || hi > s.max_objects {
             return Err(out_of_range(
@@ -749,6 +789,19 @@ fn out_of_range(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigE
 /// Largest coordinate of the workspace and the table (m): far beyond a UR5's reach, and it
 /// bounds the length of any sweep.
 pub const MAX_EXTENT: f64 = 5.0;
+
+/// Largest collision margin (m): the tool works 0.05 m above the table.
+pub const MAX_COLLISION_MARGIN: f64 = 0.05;
+
+/// Smallest step between checked configurations (rad): a move of 4 pi checks at most
+/// about 12,600.
+pub const MIN_COLLISION_STEP: f64 = 1e-3;
+
+/// Largest step between checked configurations (rad): a link 0.8 m out moves 0.4 m.
+pub const MAX_COLLISION_STEP: f64 = 0.5;
+
+/// Largest gripper size (m).
+pub const MAX_GRIPPER: f64 = 0.5;
 
 /// Largest goal radius (m): the fallback grid of place points spans the goal disk.
 pub const MAX_GOAL_RADIUS: f64 = 1.0;

@@ -3,7 +3,9 @@
 use crate::config::PyConfig;
 use crate::conv;
 use crate::errors::{guard, ToPyErr};
+use forearm_push_core::robot::collision::Geometry;
 use forearm_push_core::robot::timing::{ActionTiming, Infeasible, Timing};
+use forearm_push_core::robot::trajectory::Path;
 use forearm_push_core::robot::Ur5;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
@@ -16,7 +18,8 @@ pub struct PyUr5 {
     timing: Timing,
 }
 
-/// An action's timing as a dict: `feasible`, then `duration` and `segments`, or `reason`.
+/// An action's timing as a dict: `feasible`, then `duration`, `segments` and `path`, or
+/// `reason`.
 pub fn timing_dict<'py>(
     py: Python<'py>,
     t: Result<ActionTiming, Infeasible>,
@@ -32,6 +35,19 @@ pub fn timing_dict<'py>(
                 .map(|s| (format!("{:?}", s.motion).to_lowercase(), s.duration))
                 .collect();
             d.set_item("segments", segments)?;
+            // Each segment's joint path: the ends of a joint move, the IK samples of a
+            // Cartesian segment, the held configuration.
+            let mut path = Vec::with_capacity(t.segments.len());
+            for s in &t.segments {
+                let vertices: Vec<[f64; 6]> = match &s.path {
+                    Path::Joint { from, to, .. } => vec![*from, *to],
+                    Path::Cartesian { samples, .. } => samples.clone(),
+                    Path::Hold(q) => vec![*q],
+                };
+                let flat: Vec<f64> = vertices.iter().flatten().copied().collect();
+                path.push(PyArray1::from_vec(py, flat).reshape([vertices.len(), 6])?);
+            }
+            d.set_item("path", path)?;
         }
         Err(reason) => d.set_item("reason", reason.to_string())?,
     }
@@ -94,6 +110,82 @@ impl PyUr5 {
             let d = PyDict::new(py);
             for (name, pose) in self.timing.robot().link_poses(&q) {
                 d.set_item(name, conv::pose_array(py, &pose))?;
+            }
+            Ok(d)
+        })
+    }
+
+    /// Every collision shape of the arm at joint angles q (the URDF's `<collision>`
+    /// primitives, and the configured gripper), as dicts: 'link', 'kind' ("box",
+    /// "cylinder", "capsule", "sphere"), 'pose' (4, 4) in base_link (cylinders and capsules
+    /// run along its z), and 'radius' and 'length', or 'size' for a box.
+    fn collision_shapes<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        guard(|| {
+            let q = conv::joints("q", q)?;
+            let robot = self.timing.robot();
+            let shapes = robot.collision().shapes();
+            let mut out = Vec::with_capacity(shapes.len());
+            for (shape, (link, pose)) in shapes.iter().zip(robot.collision_poses(&q)) {
+                let d = PyDict::new(py);
+                d.set_item("link", &*link)?;
+                d.set_item("pose", conv::pose_array(py, &pose))?;
+                match shape.geometry {
+                    Geometry::Box { half } => {
+                        d.set_item("kind", "box")?;
+                        d.set_item(
+                            "size",
+                            PyArray1::from_vec(py, half.map(|h| 2.0 * h).to_vec()),
+                        )?;
+                    }
+                    Geometry::Cylinder {
+                        radius,
+                        half_length,
+                    }
+                    | Geometry::Capsule {
+                        radius,
+                        half_length,
+                    } => {
+                        let kind = if matches!(shape.geometry, Geometry::Cylinder { .. }) {
+                            "cylinder"
+                        } else {
+                            "capsule"
+                        };
+                        d.set_item("kind", kind)?;
+                        d.set_item("radius", radius)?;
+                        d.set_item("length", 2.0 * half_length)?;
+                    }
+                    Geometry::Sphere { radius } => {
+                        d.set_item("kind", "sphere")?;
+                        d.set_item("radius", radius)?;
+                    }
+                }
+                out.push(d);
+            }
+            Ok(out)
+        })
+    }
+
+    /// Each link's clearance at joint angles q, by link: a dict with 'table', the height of
+    /// its lowest point above the table plane (m, negative below it), and 'base', its
+    /// distance to the base (m, 0 when touching); None where the check leaves the link out
+    /// (the base and shoulder for the table, those and the upper arm for the base).
+    fn clearances<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        guard(|| {
+            let q = conv::joints("q", q)?;
+            let d = PyDict::new(py);
+            for c in self.timing.robot().clearances(&q) {
+                let link = PyDict::new(py);
+                link.set_item("table", c.table)?;
+                link.set_item("base", c.base)?;
+                d.set_item(&*c.link, link)?;
             }
             Ok(d)
         })
@@ -169,7 +261,10 @@ impl PyUr5 {
     }
 
     /// Timing of picking the object at p and placing it at q: a dict with 'feasible', then
-    /// 'duration' and 'segments' (motion name, seconds), or the 'reason' it is infeasible.
+    /// 'duration', 'segments' (motion name, seconds) and 'path' (per segment, the (k, 6)
+    /// joint configurations it passes through: a joint move's ends, a Cartesian segment's
+    /// IK samples), or the 'reason' it is infeasible (a collision names the link, the
+    /// obstacle and the segment).
     fn pick_time<'py>(
         &self,
         py: Python<'py>,

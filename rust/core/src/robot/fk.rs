@@ -16,6 +16,10 @@ pub struct FkChain {
     /// `fixed[0]`: base to joint 1's (z-aligned) frame; `fixed[i]`: joint i's rotated frame
     /// to joint i+1's; `fixed[6]`: joint 6's rotated frame to the tip.
     fixed: [Isometry3<f64>; 7],
+    /// Each link of the chain (root included): its name, how many revolute joints lie
+    /// above it, and its pose in the last of them's rotated frame (in the base frame when
+    /// none does).
+    anchors: Vec<(String, usize, Isometry3<f64>)>,
     chain: Chain,
 }
 
@@ -34,19 +38,28 @@ impl FkChain {
             )));
         }
         let mut fixed = [Isometry3::identity(); 7];
+        let mut anchors = vec![(chain.base.clone(), 0, Isometry3::identity())];
+        let mut link = Isometry3::identity();
         let mut k = 0;
         for joint in &chain.joints {
             fixed[k] *= joint.origin;
+            link *= joint.origin;
             if let Some(rev) = &joint.revolute {
                 // Rot(axis, q) = C Rz(q) C^-1 with C turning z onto the axis.
                 let c = UnitQuaternion::rotation_between_axis(&Vector3::z_axis(), &rev.axis)
                     .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI));
                 fixed[k] *= c;
                 fixed[k + 1] = c.inverse() * fixed[k + 1];
+                link = Isometry3::from_parts(Default::default(), c.inverse());
                 k += 1;
             }
+            anchors.push((joint.child.clone(), k, link));
         }
-        Ok(FkChain { fixed, chain })
+        Ok(FkChain {
+            fixed,
+            anchors,
+            chain,
+        })
     }
 
     /// The chain this was built from.
@@ -62,6 +75,29 @@ impl FkChain {
             t *= fi;
         }
         t
+    }
+
+    /// Joint k's rotated frame at `q`, for k = 1 .. 6 at index k - 1: the frame whose z is
+    /// the joint's axis, turned by `q[k - 1]` (no allocation).
+    pub fn joint_frames(&self, q: &Joints) -> [Isometry3<f64>; 6] {
+        let mut frames = [Isometry3::identity(); 6];
+        let mut t = self.fixed[0];
+        for i in 0..6 {
+            rotate_z(&mut t, q[i]);
+            frames[i] = t;
+            t *= self.fixed[i + 1];
+        }
+        frames
+    }
+
+    /// Where link `name` hangs: the count k of revolute joints above it and its pose in
+    /// joint k's rotated frame ([`FkChain::joint_frames`]), or in the base frame for k = 0;
+    /// `None` for a link off the chain.
+    pub fn anchor(&self, name: &str) -> Option<(usize, Isometry3<f64>)> {
+        self.anchors
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .map(|&(_, k, pose)| (k, pose))
     }
 
     /// Every joint's axis at `q` as a line in the base frame: (a point on it, direction).

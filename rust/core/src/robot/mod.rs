@@ -5,15 +5,18 @@
 //! same chain (never from hard-coded DH numbers) and checks, at load time, that the closed
 //! form reproduces the URDF.
 
+pub mod collision;
 pub mod fk;
 pub mod ik;
 pub mod timing;
 pub mod trajectory;
 pub mod urdf;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use collision::{ArmShapes, Contact, Geometry, LinkClearance};
 use fk::{FkChain, FkMemo};
 use ik::{IkSolutions, UrGeometry, UrParams};
 
@@ -27,6 +30,8 @@ pub const UR5_URDF: &str = include_str!("../../assets/ur5.urdf");
 pub const BASE_LINK: &str = "base_link";
 /// Name of the chain's tip link: [`Ur5::fk`] returns its pose.
 pub const TIP_LINK: &str = "tool0";
+/// Name of the configured gripper box in the collision model.
+pub const GRIPPER_LINK: &str = "gripper";
 
 /// Why a URDF could not become a [`Ur5`], or why an input was rejected.
 #[derive(Debug, thiserror::Error)]
@@ -77,6 +82,19 @@ pub enum RobotError {
         /// Which assumption, and by how much.
         reason: String,
     },
+    /// A link's `<collision>` element is unusable: a mesh (only primitives are supported),
+    /// a negative or non-finite size, or a non-finite origin.
+    #[error("link `{link}` has an unusable collision shape: {reason}")]
+    Collision {
+        /// The link.
+        link: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The configured gripper box is unusable (a negative or non-finite size, or only some
+    /// sizes zero).
+    #[error("gripper size {0:?} is not a box: give three positive sizes, or zeros for none")]
+    Gripper([f64; 3]),
     /// A joint vector or pose given as input contains NaN or an infinity.
     #[error("{0} is not finite")]
     NonFinite(String),
@@ -89,6 +107,7 @@ pub enum RobotError {
 #[derive(Debug, Clone)]
 pub struct Ur5 {
     fk: FkChain,
+    collision: ArmShapes,
     geometry: UrGeometry,
     names: [String; 6],
     limits: [(f64, f64); 6],
@@ -108,7 +127,9 @@ impl Ur5 {
     /// revolute joints (plus any fixed joints) whose geometry the closed-form UR IK
     /// supports; that is verified here, against the URDF's own forward kinematics.
     pub fn from_urdf_str(xml: &str) -> Result<Ur5, RobotError> {
-        let fk = FkChain::new(urdf::parse_chain(xml, BASE_LINK, TIP_LINK)?)?;
+        let robot =
+            urdf_rs::read_from_string(xml).map_err(|e| RobotError::Malformed(e.to_string()))?;
+        let fk = FkChain::new(urdf::extract_chain(&robot, BASE_LINK, TIP_LINK)?)?;
         let revolute: Vec<_> = fk
             .chain()
             .joints
@@ -119,8 +140,10 @@ impl Ur5 {
         let limits = std::array::from_fn(|i| (revolute[i].1.lower, revolute[i].1.upper));
         let velocity = std::array::from_fn(|i| revolute[i].1.velocity);
         let geometry = UrGeometry::derive(&fk, &names)?;
+        let collision = ArmShapes::from_urdf(&robot, fk.chain(), &fk)?;
         Ok(Ur5 {
             fk,
+            collision,
             geometry,
             names,
             limits,
@@ -128,13 +151,41 @@ impl Ur5 {
         })
     }
 
-    /// The robot a `[robot]` config names: its `urdf` file, or the embedded UR5 when empty.
+    /// The robot a `[robot]` config names: its `urdf` file, or the embedded UR5 when empty,
+    /// with its `gripper` box when the sizes are not zero.
     pub fn from_config(robot: &crate::config::RobotConfig) -> Result<Ur5, RobotError> {
-        if robot.urdf.is_empty() {
-            Ok(Ur5::embedded())
+        let ur5 = if robot.urdf.is_empty() {
+            Ur5::embedded()
         } else {
-            Ur5::from_urdf_file(Path::new(&robot.urdf))
+            Ur5::from_urdf_file(Path::new(&robot.urdf))?
+        };
+        if robot.gripper == [0.0; 3] {
+            Ok(ur5)
+        } else {
+            ur5.with_gripper(robot.gripper)
         }
+    }
+
+    /// This arm with a gripper: a box of `size` (x, y, z in `tool0`'s frame, m) reaching
+    /// `size[2]` out of the flange along tool z, centred on the tool axis. It is a link
+    /// named `gripper` of the collision model, checked like the others.
+    pub fn with_gripper(mut self, size: [f64; 3]) -> Result<Ur5, RobotError> {
+        if !size.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return Err(RobotError::Gripper(size));
+        }
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.5 * size[2]),
+            Default::default(),
+        );
+        let half = size.map(|v| 0.5 * v);
+        self.collision.attach(
+            &self.fk,
+            GRIPPER_LINK,
+            TIP_LINK,
+            pose,
+            Geometry::Box { half },
+        )?;
+        Ok(self)
     }
 
     /// Loads a URDF file, as [`Ur5::from_urdf_str`]; a missing file is
@@ -160,6 +211,35 @@ impl Ur5 {
     /// `base_link` (identity) to `tool0`, fixed-joint links included.
     pub fn link_poses(&self, q: &Joints) -> Vec<(String, Isometry3<f64>)> {
         self.fk.link_poses(q)
+    }
+
+    /// The collision model: every `<collision>` primitive of the chain's links (and the
+    /// gripper, if any).
+    pub fn collision(&self) -> &ArmShapes {
+        &self.collision
+    }
+
+    /// Every collision shape's link and pose in `base_link` at `q`, in the order of
+    /// [`ArmShapes::shapes`].
+    pub fn collision_poses(&self, q: &Joints) -> Vec<(Arc<str>, Isometry3<f64>)> {
+        let poses = self.collision.poses(&self.fk, q);
+        self.collision
+            .shapes()
+            .iter()
+            .zip(poses)
+            .map(|(s, p)| (s.link.clone(), p))
+            .collect()
+    }
+
+    /// The first link (in chain order) closer than `margin` to the table plane or the base
+    /// at `q`, or `None` if every link clears both. Allocation-free.
+    pub fn first_contact(&self, q: &Joints, margin: f64) -> Option<Contact> {
+        self.collision.first_contact(&self.fk, q, margin)
+    }
+
+    /// Each link's clearance to the table and to the base at `q`.
+    pub fn clearances(&self, q: &Joints) -> Vec<LinkClearance> {
+        self.collision.clearances(&self.fk, q)
     }
 
     /// Every inverse-kinematics solution for a `tool0` pose, at most 8 (2 shoulder x 2 wrist

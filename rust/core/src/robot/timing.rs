@@ -6,10 +6,12 @@
 //! evenly spaced samples, with the branch followed from sample to sample. Each action's
 //! timing carries its joint trajectory ([`super::trajectory`]).
 
+use super::collision::Obstacle;
 use super::trajectory::{Path, Segment, Trapezoid};
 use super::{Joints, Ur5};
 use crate::config::TimingConfig;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use std::sync::Arc;
 
 /// One motion of an action, in execution order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,7 +85,7 @@ pub enum Waypoint {
 }
 
 /// Why an action cannot be executed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Infeasible {
     /// No IK solution within joint limits at this waypoint.
     #[error("no IK solution at the {0:?} waypoint")]
@@ -94,6 +96,26 @@ pub enum Infeasible {
     /// The sweep has no length, or its direction is undefined.
     #[error("degenerate sweep (zero length or direction)")]
     DegenerateSweep,
+    /// A link's collision shape comes nearer the table or the base than the margin at some
+    /// configuration of a segment, on every IK branch tried.
+    #[error(
+        "link `{link}` comes within {clearance:.4} m of {obstacle} (margin {margin} m) in \
+         segment {segment} ({motion:?})"
+    )]
+    Collision {
+        /// The link.
+        link: Arc<str>,
+        /// What it comes near.
+        obstacle: Obstacle,
+        /// Its clearance there (m): negative below the table.
+        clearance: f64,
+        /// The margin it breaks (m).
+        margin: f64,
+        /// The segment's index in the action, from 0.
+        segment: usize,
+        /// The segment's motion.
+        motion: Motion,
+    },
 }
 
 /// Why the timing model could not be built.
@@ -256,6 +278,28 @@ impl Timing {
         })
     }
 
+    /// The vertical descent by the approach height from `q_above`, at `above`.
+    fn descend(
+        &self,
+        q_above: Joints,
+        above: Isometry3<f64>,
+        contact_wp: Waypoint,
+    ) -> Result<Segment, Infeasible> {
+        let h = self.cfg.approach_height;
+        self.cartesian(
+            q_above,
+            |s| {
+                let mut p = above;
+                p.translation.vector.z -= h * s;
+                p
+            },
+            h,
+            self.cfg.approach_samples,
+            Motion::Descend,
+            contact_wp,
+        )
+    }
+
     /// Reaches `above` from `from` by a joint move, then descends vertically by the approach
     /// height; returns the two segments.
     fn approach(
@@ -266,21 +310,7 @@ impl Timing {
         above_wp: Waypoint,
         contact_wp: Waypoint,
     ) -> Result<[Segment; 2], Infeasible> {
-        let h = self.cfg.approach_height;
-        let descend = |q_above: Joints| {
-            self.cartesian(
-                q_above,
-                |s| {
-                    let mut p = above;
-                    p.translation.vector.z -= h * s;
-                    p
-                },
-                h,
-                self.cfg.approach_samples,
-                Motion::Descend,
-                contact_wp,
-            )
-        };
+        let descend = |q_above: Joints| self.descend(q_above, above, contact_wp);
         let nearest = self
             .robot
             .ik_nearest(&above, from)
@@ -332,10 +362,15 @@ impl Timing {
 
     /// Timing of pick(object at `p`) and place at `q`, both on the table plane.
     /// home -> above p -> descend -> close -> lift -> above q -> descend -> open -> lift -> home.
+    ///
+    /// The IK branches are the nearest ones (as [`Ur5::ik_nearest`]); when that trajectory
+    /// collides ([`Timing::check`]), the other branches above the object and above the
+    /// place point are tried, nearest first, and the first collision-free one is taken.
     pub fn pick(&self, p: [f64; 2], q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
         let c = &self.cfg;
         let z_above = c.grasp_height + c.approach_height;
         let grasp = down_pose(p[0], p[1], z_above, libm::atan2(p[1], p[0]));
+        let place = down_pose(q[0], q[1], z_above, libm::atan2(q[1], q[0]));
         let [to, down] = self.approach(
             &self.home,
             Motion::ToApproach,
@@ -343,14 +378,58 @@ impl Timing {
             Waypoint::Approach,
             Waypoint::Contact,
         )?;
-        let place = down_pose(q[0], q[1], z_above, libm::atan2(q[1], q[0]));
-        let [transfer, down2] = self.approach(
-            &to.end(),
-            Motion::Transfer,
-            place,
-            Waypoint::AbovePlace,
-            Waypoint::Place,
-        )?;
+        let place_part = |from: &Joints| {
+            self.approach(
+                from,
+                Motion::Transfer,
+                place,
+                Waypoint::AbovePlace,
+                Waypoint::Place,
+            )
+        };
+        let g0 = to.end();
+        let [transfer, down2] = place_part(&g0)?;
+        let first = self.pick_timing(to, down, transfer, down2);
+        let Err(collision) = self.check(&first) else {
+            return Ok(first);
+        };
+        // The grasp side's segments (to, down, close, lift) depend on the grasp branch
+        // only; the rest on both. The first grasp branch again, with the other place
+        // branches, then the other grasp branches.
+        let others = self.branches(&grasp, &self.home);
+        for g in std::iter::once(g0).chain(others.into_iter().filter(|g| *g != g0)) {
+            let to = self.joint_move(Motion::ToApproach, &self.home, &g);
+            let Ok(down) = self.descend(g, grasp, Waypoint::Contact) else {
+                continue;
+            };
+            if self.check_segments(&[to.clone(), down.clone()], 0).is_err() {
+                continue;
+            }
+            let nearest = place_part(&g).ok();
+            let others = self.branches(&place, &g).into_iter().filter_map(|b| {
+                let down2 = self.descend(b, place, Waypoint::Place).ok()?;
+                Some([self.joint_move(Motion::Transfer, &g, &b), down2])
+            });
+            for [transfer, down2] in nearest.into_iter().chain(others) {
+                let timing = self.pick_timing(to.clone(), down.clone(), transfer, down2);
+                if self.check(&timing).is_ok() {
+                    return Ok(timing);
+                }
+            }
+        }
+        Err(collision)
+    }
+
+    /// The pick&place from its four chosen segments: the gripper holds, the lifts retracing
+    /// the descents and the move home added.
+    fn pick_timing(
+        &self,
+        to: Segment,
+        down: Segment,
+        transfer: Segment,
+        down2: Segment,
+    ) -> ActionTiming {
+        let c = &self.cfg;
         let hold = |motion, duration, q| Segment {
             motion,
             duration,
@@ -362,13 +441,85 @@ impl Timing {
         );
         let (lift, lift2) = (retrace(&down), retrace(&down2));
         let home = self.joint_move(Motion::ToHome, &down2.start(), &self.home);
-        Ok(ActionTiming {
+        ActionTiming {
             segments: vec![to, down, close, lift, transfer, down2, open, lift2, home],
-        })
+        }
+    }
+
+    /// Every IK solution at `pose` but the nearest to `from` (which the first try took),
+    /// each joint wrapped nearest `from`, nearest first.
+    fn branches(&self, pose: &Isometry3<f64>, from: &Joints) -> Vec<Joints> {
+        let nearest = self.robot.ik_nearest(pose, from);
+        let mut out: Vec<Joints> = self
+            .robot
+            .ik(pose)
+            .iter()
+            .filter_map(|q| self.robot.wrap_toward(q, from))
+            .filter(|q| Some(*q) != nearest)
+            .collect();
+        out.sort_by(|a, b| max_abs_diff(a, from).total_cmp(&max_abs_diff(b, from)));
+        out
+    }
+
+    /// Whether every configuration of the action keeps every link's collision shape
+    /// `collision_margin` from the table and the base: the ends and IK samples of each
+    /// segment, and between them, along the joint-space line the trajectory follows, at
+    /// most `collision_step` apart (largest joint change). Always true with
+    /// `check_collisions` off.
+    pub fn check(&self, timing: &ActionTiming) -> Result<(), Infeasible> {
+        self.check_segments(&timing.segments, 0)
+    }
+
+    /// [`Timing::check`] of `segments`, the first being segment `first` of its action.
+    fn check_segments(&self, segments: &[Segment], first: usize) -> Result<(), Infeasible> {
+        if !self.cfg.check_collisions {
+            return Ok(());
+        }
+        let margin = self.cfg.collision_margin;
+        for (k, seg) in segments.iter().enumerate() {
+            let collision = |c: super::collision::Contact| Infeasible::Collision {
+                link: c.link,
+                obstacle: c.obstacle,
+                clearance: c.clearance,
+                margin,
+                segment: first + k,
+                motion: seg.motion,
+            };
+            let vertices: &[Joints] = match &seg.path {
+                Path::Joint { from, to, .. } => &[*from, *to],
+                Path::Cartesian { samples, .. } => samples,
+                Path::Hold(q) => std::slice::from_ref(q),
+            };
+            if let Some(c) = self.robot.first_contact(&vertices[0], margin) {
+                return Err(collision(c));
+            }
+            for pair in vertices.windows(2) {
+                let (a, b) = (&pair[0], &pair[1]);
+                let steps = (max_abs_diff(a, b) / self.cfg.collision_step)
+                    .ceil()
+                    .max(1.0) as usize;
+                for i in 1..=steps {
+                    let f = i as f64 / steps as f64;
+                    let q = if i == steps {
+                        *b
+                    } else {
+                        std::array::from_fn(|j| a[j] + (b[j] - a[j]) * f)
+                    };
+                    if let Some(c) = self.robot.first_contact(&q, margin) {
+                        return Err(collision(c));
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Timing of a forearm sweep of the tool from `s` to `e` on the table plane.
     /// home -> above s -> descend -> sweep -> lift -> home.
+    ///
+    /// The branch above `s` is the nearest one; when that trajectory collides
+    /// ([`Timing::check`]), the other branches are tried, nearest first, and the first
+    /// collision-free one is taken.
     pub fn push(&self, s: [f64; 2], e: [f64; 2]) -> Result<ActionTiming, Infeasible> {
         let c = &self.cfg;
         let (dx, dy) = (e[0] - s[0], e[1] - s[1]);
@@ -385,32 +536,51 @@ impl Timing {
             Waypoint::Approach,
             Waypoint::Contact,
         )?;
-        let sweep = self.cartesian(
-            down.end(),
-            |t| sweep_pose(s[0] + dx * t, s[1] + dy * t, c.push_height, d),
-            length,
-            c.sweep_samples,
-            Motion::Sweep,
-            Waypoint::Sweep,
-        )?;
-        let h = c.approach_height;
-        let end = sweep_pose(e[0], e[1], c.push_height, d);
-        let lift = self.cartesian(
-            sweep.end(),
-            |t| {
-                let mut p = end;
-                p.translation.vector.z += h * t;
-                p
-            },
-            h,
-            c.approach_samples,
-            Motion::Lift,
-            Waypoint::Approach,
-        )?;
-        let home = self.joint_move(Motion::ToHome, &lift.end(), &self.home);
-        Ok(ActionTiming {
-            segments: vec![to, down, sweep, lift, home],
-        })
+        let rest = |to: Segment, down: Segment| -> Result<ActionTiming, Infeasible> {
+            let sweep = self.cartesian(
+                down.end(),
+                |t| sweep_pose(s[0] + dx * t, s[1] + dy * t, c.push_height, d),
+                length,
+                c.sweep_samples,
+                Motion::Sweep,
+                Waypoint::Sweep,
+            )?;
+            let h = c.approach_height;
+            let end = sweep_pose(e[0], e[1], c.push_height, d);
+            let lift = self.cartesian(
+                sweep.end(),
+                |t| {
+                    let mut p = end;
+                    p.translation.vector.z += h * t;
+                    p
+                },
+                h,
+                c.approach_samples,
+                Motion::Lift,
+                Waypoint::Approach,
+            )?;
+            let home = self.joint_move(Motion::ToHome, &lift.end(), &self.home);
+            Ok(ActionTiming {
+                segments: vec![to, down, sweep, lift, home],
+            })
+        };
+        let first = rest(to, down)?;
+        let Err(collision) = self.check(&first) else {
+            return Ok(first);
+        };
+        for q in self.branches(&above, &self.home) {
+            let to = self.joint_move(Motion::ToApproach, &self.home, &q);
+            let Ok(timing) = self
+                .descend(q, above, Waypoint::Contact)
+                .and_then(|down| rest(to, down))
+            else {
+                continue;
+            };
+            if self.check(&timing).is_ok() {
+                return Ok(timing);
+            }
+        }
+        Err(collision)
     }
 }
 
@@ -603,6 +773,98 @@ mod tests {
         assert!(longest < bound, "{longest} s >= the bound {bound} s");
         // Loose, as a bound from the limits alone is, but the same order as a real pick.
         assert!(bound < 5.0 * longest, "{bound} s against {longest} s");
+    }
+
+    #[test]
+    fn collisions_are_found_and_replanned_or_named() {
+        use rand::{RngExt, SeedableRng};
+        let on = model();
+        let mut cfg = Config::default().timing;
+        cfg.check_collisions = false;
+        let off = Timing::new(Ur5::embedded(), cfg).unwrap();
+        assert!(on.robot().first_contact(&on.home(), 0.05).is_none());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut point = || [rng.random_range(-0.6..-0.2), rng.random_range(-0.35..0.35)];
+        let (mut same, mut replanned, mut rejected) = (0, 0, 0);
+        for _ in 0..1500 {
+            let (s, e) = (point(), point());
+            let Ok(plain) = off.push(s, e) else {
+                assert!(on.push(s, e).is_err(), "the check only removes actions");
+                continue;
+            };
+            match (on.check(&plain), on.push(s, e)) {
+                // Collision-free: exactly the same trajectory.
+                (Ok(()), checked) => {
+                    assert_eq!(checked.unwrap(), plain);
+                    same += 1;
+                }
+                (Err(_), Ok(other)) => {
+                    assert_ne!(other, plain);
+                    assert!(on.check(&other).is_ok());
+                    replanned += 1;
+                }
+                (Err(first), Err(reason)) => {
+                    // The first branch's collision is the one reported.
+                    assert_eq!(first, reason);
+                    let Infeasible::Collision {
+                        ref link,
+                        segment,
+                        motion,
+                        clearance,
+                        margin,
+                        ..
+                    } = reason
+                    else {
+                        panic!("{reason}")
+                    };
+                    assert_eq!(plain.segments[segment].motion, motion);
+                    assert!(clearance < margin);
+                    let text = reason.to_string();
+                    assert!(text.contains(&format!("`{link}`")), "{text}");
+                    assert!(
+                        text.contains(&format!("segment {segment} ({motion:?})")),
+                        "{text}"
+                    );
+                    rejected += 1;
+                }
+            }
+        }
+        assert!(
+            same > 500 && rejected + replanned > 0,
+            "{same} {replanned} {rejected}"
+        );
+    }
+
+    #[test]
+    fn joint_moves_are_checked_between_their_ends() {
+        // Two poses of the arm above the table, the shoulder lift at -0.3 and at -2.8 rad
+        // (leaning over the base the other way). The straight joint line between them
+        // swings the arm up and over; the one to -2.8 + 2 pi (the same pose) swings it down
+        // through the table.
+        let m = model();
+        let robot = m.robot();
+        let a = [0.0, -0.3, 0.0, 0.0, 0.0, 0.0];
+        let over = [0.0, -2.8, 0.0, 0.0, 0.0, 0.0];
+        let under = [0.0, -2.8 + std::f64::consts::TAU, 0.0, 0.0, 0.0, 0.0];
+        for q in [a, over, under] {
+            assert!(robot.first_contact(&q, 0.01).is_none(), "{q:?}");
+        }
+        let path = |b: &Joints| ActionTiming {
+            segments: vec![
+                m.joint_move(Motion::ToApproach, &m.home(), &a),
+                m.joint_move(Motion::ToHome, &a, b),
+            ],
+        };
+        assert!(m.check(&path(&over)).is_ok());
+        match m.check(&path(&under)) {
+            Err(Infeasible::Collision {
+                segment: 1,
+                motion: Motion::ToHome,
+                obstacle: Obstacle::Table,
+                ..
+            }) => {}
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
