@@ -6,6 +6,7 @@ URDF's ``<collision>`` elements (read with ElementTree) posed by ``UR5.link_pose
 
 from __future__ import annotations
 
+import itertools
 import math
 import xml.etree.ElementTree as ET
 from functools import cache
@@ -19,7 +20,8 @@ from numpy.typing import NDArray
 
 import forearm_push
 from forearm_push import ConfigError, UrdfError
-from forearm_push.config import Config
+from forearm_push._core import Config
+from forearm_push.config import load_config
 from forearm_push.robot import UR5
 
 ID = forearm_push.registration.SORT_V0
@@ -31,8 +33,8 @@ MOUNTED = {"base_link_inertia", "shoulder_link"}
 
 
 def rpy_matrix(r: float, p: float, y: float) -> NDArray[np.float64]:
-    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
-                              math.cos(y), math.sin(y))  # fmt: skip
+    cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -75,12 +77,55 @@ def table_heights(robot: UR5, q: NDArray[np.float64]) -> dict[str, float]:
     return out
 
 
+# The base cluster: vertical cylinders on the base axis, (radius, z low, z high).
+BASE = [(0.075, 0.0, 0.09), (0.06, 0.089159 - 0.075, 0.089159 + 0.075)]
+
+
+@cache
+def surface_points() -> dict[str, list[tuple[NDArray[np.float64], NDArray[np.float64]]]]:
+    """link -> [(origin, 3 x k points on its cylinder: rims, a lateral grid, cap disks)], for
+    the links checked against the base, about 5 mm apart."""
+    out: dict[str, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
+    phi = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
+    for link, shapes in urdf_cylinders().items():
+        if link in MOUNTED or link == "upper_arm_link":
+            continue
+        for origin, r, h in shapes:
+            z = np.linspace(-h, h, max(2, math.ceil(2 * h / 0.005) + 1))
+            lateral = [(r * np.cos(p), r * np.sin(p), zz) for p in phi for zz in z]
+            caps = [
+                (rr * np.cos(p), rr * np.sin(p), zz)
+                for p in phi
+                for rr in np.linspace(0.0, r, 6)
+                for zz in (-h, h)
+            ]
+            out.setdefault(link, []).append((origin, np.array(lateral + caps).T))
+    return out
+
+
+def base_gap(robot: UR5, q: NDArray[np.float64]) -> float:
+    """Distance from the elbow-and-later links to the base cluster, from points on their
+    cylinders: an overestimate, by about 3 mm at most."""
+    poses = robot.link_poses(q)
+    best = math.inf
+    for link, shapes in surface_points().items():
+        for origin, local in shapes:
+            m = poses[link] @ origin
+            pts = m[:3, :3] @ local + m[:3, 3:4]
+            rho = np.hypot(pts[0], pts[1])
+            for radius, lo, hi in BASE:
+                dr = np.maximum(rho - radius, 0.0)
+                dz = np.maximum(np.maximum(lo - pts[2], pts[2] - hi), 0.0)
+                best = min(best, float(np.min(np.hypot(dr, dz))))
+    return best
+
+
 def sampled(path: list[NDArray[np.float64]], step: float = STEP) -> list[tuple[int, NDArray]]:
     """(segment, configuration) along each segment's joint path, at most `step` apart."""
     out: list[tuple[int, NDArray]] = []
     for k, vertices in enumerate(path):
         out.append((k, vertices[0]))
-        for a, b in zip(vertices[:-1], vertices[1:], strict=True):
+        for a, b in itertools.pairwise(vertices):
             n = max(1, math.ceil(float(np.max(np.abs(b - a))) / step))
             out.extend((k, a + (b - a) * i / n) for i in range(1, n + 1))
     return out
@@ -101,8 +146,14 @@ def lowest_along(robot: UR5, path: list[NDArray[np.float64]]) -> tuple[float, st
     return best
 
 
+def min_height(robot: UR5, path: list[NDArray[np.float64]]) -> tuple[float, str]:
+    """The lowest point of any checked link over the whole path, and its link."""
+    lows = [min((z, n) for n, z in table_heights(robot, q).items()) for _, q in sampled(path)]
+    return min(lows)
+
+
 def unchecked() -> Config:
-    return Config(timing={"check_collisions": False})
+    return load_config(check_collisions=False)
 
 
 def test_the_embedded_collision_shapes_are_the_urdf_cylinders() -> None:
@@ -145,7 +196,7 @@ def test_seed0_action11_put_the_elbow_under_the_table_and_is_now_checked() -> No
     assert before["action_valid"]
     robot_off = UR5(unchecked())
     timing = robot_off.push_time(before["sweep_start"], before["sweep_end"])
-    low, link, _ = lowest_along(robot_off, timing["path"])
+    low, link = min_height(robot_off, timing["path"])
     assert low < -0.1, (low, link)
     elbow = min(robot_off.link_poses(q)["forearm_link"][2, 3] for _, q in sampled(timing["path"]))
     assert elbow < -0.15
@@ -156,7 +207,7 @@ def test_seed0_action11_put_the_elbow_under_the_table_and_is_now_checked() -> No
     checked = UR5().push_time(before["sweep_start"], before["sweep_end"])
     if after["action_valid"]:
         assert checked["feasible"] and checked["duration"] != timing["duration"]
-        assert lowest_along(UR5(), checked["path"])[0] >= MARGIN
+        assert min_height(UR5(), checked["path"])[0] >= MARGIN
     else:
         reason = after["invalid_reason"]
         assert "the table" in reason and "segment" in reason and "link `" in reason, reason
@@ -176,7 +227,8 @@ def reset_actions(seeds: range) -> list[dict[str, Any]]:
                 continue
             pred = off.predict(a)
             if pred["action_valid"]:
-                out.append({"seed": seed, "action": a, "pred": pred, "p": off.positions[kind_index]})
+                p = off.positions[kind_index]
+                out.append({"seed": seed, "action": a, "pred": pred, "p": p})
     return out
 
 
@@ -186,7 +238,7 @@ def test_link_heights_of_reset_actions_agree_with_link_poses() -> None:
     where they say a link dips under it, the core rejects it naming that link and segment,
     or re-plans it on a branch that the heights say is clear."""
     robot_off, robot_on = UR5(unchecked()), UR5()
-    actions = reset_actions(range(60))
+    actions = reset_actions(range(90))
     assert len(actions) >= 1000, len(actions)
     on = gym.make(ID).unwrapped
     kept = rejected = replanned = base = 0
@@ -202,16 +254,19 @@ def test_link_heights_of_reset_actions_agree_with_link_poses() -> None:
         assert t_off["feasible"] and t_off["duration"] == pred["duration"]
         low, link, segment = lowest_along(robot_off, t_off["path"])
         if low >= MARGIN:
-            if t_on["feasible"]:
-                assert t_on["duration"] == t_off["duration"]
+            if t_on["feasible"] and t_on["duration"] == t_off["duration"]:
                 kept += 1
             else:
-                # Clear of the table: only the base can have stopped it.
-                assert "the base" in t_on["reason"], t_on["reason"]
+                near_base = min(base_gap(robot_off, q) for _, q in sampled(t_off["path"]))
+                # Clear of the table: only the base can have stopped or re-planned it.
+                if not t_on["feasible"]:
+                    assert "the base" in t_on["reason"], t_on["reason"]
+                # The sampled gap overestimates the distance by millimetres.
+                assert near_base < MARGIN + 0.01, near_base
                 base += 1
         elif t_on["feasible"]:
             assert t_on["duration"] != t_off["duration"]
-            assert lowest_along(robot_on, t_on["path"])[0] >= MARGIN
+            assert min_height(robot_on, t_on["path"])[0] >= MARGIN
             replanned += 1
         else:
             reason = t_on["reason"]
@@ -237,16 +292,14 @@ def test_the_margin_key_moves_the_line() -> None:
     just below m, not on its first branch just above it."""
     off = gym.make(ID, check_collisions=False).unwrapped
     off.reset(seed=3)
-    pred = next(
-        p for a in range(off.slots, 2 * off.slots) if (p := off.predict(a))["action_valid"]
-    )
+    pred = next(p for a in range(off.slots, 2 * off.slots) if (p := off.predict(a))["action_valid"])
     args = (pred["sweep_start"], pred["sweep_end"])
     path = UR5(unchecked()).push_time(*args)["path"]
-    low = min(min(table_heights(UR5(), q).values()) for _, q in sampled(path))
+    low = min_height(UR5(), path)[0]
     assert 0.0 < low < 0.05
-    below = UR5(Config(timing={"collision_margin": low - 1e-3})).push_time(*args)
+    below = UR5(load_config(collision_margin=low - 1e-3)).push_time(*args)
     assert below["feasible"] and below["duration"] == pred["duration"]
-    above = UR5(Config(timing={"collision_margin": low + 1e-3})).push_time(*args)
+    above = UR5(load_config(collision_margin=low + 1e-3)).push_time(*args)
     assert not above["feasible"] or above["duration"] != pred["duration"]
     if not above["feasible"]:
         assert "the table" in above["reason"] and f"margin {low + 1e-3}" in above["reason"]
@@ -305,7 +358,7 @@ def test_a_mesh_collision_is_a_urdf_error_naming_the_link(tmp_path: Path) -> Non
 def test_a_gripper_box_is_checked_like_a_link() -> None:
     """A 0.10 m gripper below tool0, which the paper's model puts at the 0.05 m grasp
     height, goes through the table in every pick; pushes hold the tool sideways."""
-    robot = UR5(Config(robot={"gripper": [0.08, 0.06, 0.10]}))
+    robot = UR5(load_config(gripper=[0.08, 0.06, 0.10]))
     shapes = robot.collision_shapes(robot.home)
     gripper = shapes[-1]
     assert gripper["link"] == "gripper" and gripper["kind"] == "box"
