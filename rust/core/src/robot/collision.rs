@@ -99,7 +99,7 @@ impl Geometry {
 
     /// The rotation from parry's frame of this shape to the URDF's (parry's cylinders run
     /// along y).
-    fn to_parry(&self) -> UnitQuaternion<f64> {
+    fn parry_frame(&self) -> UnitQuaternion<f64> {
         match self {
             // Turns parry's y onto the URDF's z.
             Geometry::Cylinder { .. } => {
@@ -408,7 +408,7 @@ impl LinkShape {
             joint,
             offset,
             geometry,
-            to_parry: geometry.to_parry(),
+            to_parry: geometry.parry_frame(),
             bound: geometry.bounding_radius(),
         }
     }
