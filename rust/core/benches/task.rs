@@ -10,8 +10,15 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 fn model(n: usize) -> Arc<Model> {
+    model_with(n, true)
+}
+
+/// The model with the collision check on or off: both are measured in the same run, so
+/// their ratio holds on a loaded machine.
+fn model_with(n: usize, check_collisions: bool) -> Arc<Model> {
     let mut config = Config::default();
     config.scene.n_objects = [n, n];
+    config.timing.check_collisions = check_collisions;
     let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
     Arc::new(Model { config, timing })
 }
@@ -55,6 +62,13 @@ fn steps(c: &mut Criterion) {
                 black_box(t.action_masks())
             })
         });
+        let mut unchecked = Task::new(model_with(n, false));
+        group.bench_with_input(BenchmarkId::new("masks_unchecked", n), &n, |b, _| {
+            b.iter(|| {
+                unchecked.set_state(state.clone()).unwrap();
+                black_box(unchecked.action_masks())
+            })
+        });
     }
     group.finish();
 }
@@ -77,6 +91,11 @@ fn decisions(c: &mut Criterion) {
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
                 b.iter(|| black_box(planner.decide(&obs).unwrap()))
             });
+            let mut unchecked = Planner::new(model_with(n, false), kind, 0).unwrap();
+            let label = format!("{name}_unchecked");
+            group.bench_with_input(BenchmarkId::new(label, n), &n, |b, _| {
+                b.iter(|| black_box(unchecked.decide(&obs).unwrap()))
+            });
         }
     }
     group.finish();
@@ -84,12 +103,17 @@ fn decisions(c: &mut Criterion) {
 
 fn durations(c: &mut Criterion) {
     let timing = Timing::new(Ur5::embedded(), Config::default().timing).unwrap();
-    c.bench_function("pick_duration", |b| {
-        b.iter(|| black_box(timing.pick(black_box([-0.45, 0.12]), black_box([-0.32, -0.2]))))
-    });
-    c.bench_function("push_duration", |b| {
-        b.iter(|| black_box(timing.push(black_box([-0.5, 0.1]), black_box([-0.3, -0.1]))))
-    });
+    let mut cfg = Config::default().timing;
+    cfg.check_collisions = false;
+    let unchecked = Timing::new(Ur5::embedded(), cfg).unwrap();
+    for (suffix, timing) in [("", &timing), ("_unchecked", &unchecked)] {
+        c.bench_function(&format!("pick_duration{suffix}"), |b| {
+            b.iter(|| black_box(timing.pick(black_box([-0.45, 0.12]), black_box([-0.32, -0.2]))))
+        });
+        c.bench_function(&format!("push_duration{suffix}"), |b| {
+            b.iter(|| black_box(timing.push(black_box([-0.5, 0.1]), black_box([-0.3, -0.1]))))
+        });
+    }
     // The collision check's share of those: the whole trajectory, every configuration.
     let pick = timing.pick([-0.45, 0.12], [-0.32, -0.2]).unwrap();
     c.bench_function("pick_collision_check", |b| {

@@ -7,7 +7,8 @@
 //! * **Base:** each shape moved by the elbow or a later joint against the base cluster, the
 //!   shapes that never leave the mount (moved by at most the shoulder pan: `base_link_inertia`
 //!   and `shoulder_link` on the UR5). Distances are parry's (GJK on the primitives), behind a
-//!   bounding-sphere test that skips the far pairs, which are nearly all. The upper arm is
+//!   bounding spheres and enclosing capsules (closed form) that skip the far pairs, which are
+//!   nearly all. The upper arm is
 //!   left out: it turns in a plane 0.136 m off the base axis, so its clearance to the base is
 //!   a constant of the mount (7 mm on the UR5), not of the motion.
 
@@ -78,6 +79,22 @@ impl Geometry {
                 half_length,
             } => c - half_length * row[2].abs() - radius,
             Geometry::Sphere { radius } => c - radius,
+        }
+    }
+
+    /// A capsule about the shape's z axis that holds it: (half length of its segment,
+    /// radius).
+    fn enclosing_capsule(&self) -> (f64, f64) {
+        match *self {
+            Geometry::Cylinder {
+                radius,
+                half_length,
+            }
+            | Geometry::Capsule {
+                radius,
+                half_length,
+            } => (half_length, radius),
+            Geometry::Box { .. } | Geometry::Sphere { .. } => (0.0, self.bounding_radius()),
         }
     }
 
@@ -192,6 +209,9 @@ pub struct LinkShape {
     /// Its shape.
     pub geometry: Geometry,
     to_parry: UnitQuaternion<f64>,
+    /// Its enclosing capsule: (half length along z, radius).
+    capsule: (f64, f64),
+    /// Its bounding sphere's radius, about its origin.
     bound: f64,
 }
 
@@ -345,9 +365,13 @@ impl ArmShapes {
             }
             for &(bpose, bi) in &base[..n_base] {
                 let b = &self.shapes[bi];
+                // The bounding spheres, then the enclosing capsules: if those are apart, so
+                // are the shapes.
                 let centres = (pose.translation.vector - bpose.translation.vector).norm();
-                if centres - s.bound - b.bound >= margin {
-                    continue; // the bounding spheres are apart: so are the shapes
+                if centres - s.bound - b.bound >= margin
+                    || s.capsule_gap(&pose, b, &bpose) >= margin
+                {
+                    continue;
                 }
                 let d = s.distance(&pose, b, &bpose);
                 // parry's 0 is touching or overlapping: a contact even with no margin.
@@ -409,6 +433,7 @@ impl LinkShape {
             offset,
             geometry,
             to_parry: geometry.parry_frame(),
+            capsule: geometry.enclosing_capsule(),
             bound: geometry.bounding_radius(),
         }
     }
@@ -418,6 +443,23 @@ impl LinkShape {
             0 => self.offset,
             k => frames[k - 1] * self.offset,
         }
+    }
+
+    /// The distance between the enclosing capsules of this shape at `pose` and `other` at
+    /// `other_pose`: at most the shapes' distance, and far cheaper than it.
+    fn capsule_gap(
+        &self,
+        pose: &Isometry3<f64>,
+        other: &LinkShape,
+        other_pose: &Isometry3<f64>,
+    ) -> f64 {
+        let segment = |p: &Isometry3<f64>, h: f64| {
+            let axis = p.rotation * Vector3::new(0.0, 0.0, h);
+            (p.translation.vector - axis, p.translation.vector + axis)
+        };
+        let (a0, a1) = segment(pose, self.capsule.0);
+        let (b0, b1) = segment(other_pose, other.capsule.0);
+        segment_distance(a0, a1, b0, b1) - self.capsule.1 - other.capsule.1
     }
 
     /// The distance between this shape at `pose` and `other` at `other_pose` (0 when they
@@ -439,6 +481,43 @@ impl LinkShape {
             })
         })
     }
+}
+
+/// The distance between segments [p0, p1] and [q0, q1] (either may be a point): the
+/// closest points by clamping the parameters of the lines' closest points.
+fn segment_distance(p0: Vector3<f64>, p1: Vector3<f64>, q0: Vector3<f64>, q1: Vector3<f64>) -> f64 {
+    let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
+    let (a, e, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
+    const TINY: f64 = 1e-18;
+    let (s, t) = if a <= TINY && e <= TINY {
+        (0.0, 0.0)
+    } else if a <= TINY {
+        (0.0, (f / e).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if e <= TINY {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(&d2);
+            let denom = a * e - b * b;
+            // Parallel lines: any s; take 0 and clamp t from it.
+            let mut s = if denom > TINY {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let mut t = (b * s + f) / e;
+            if t < 0.0 {
+                t = 0.0;
+                s = (-c / a).clamp(0.0, 1.0);
+            } else if t > 1.0 {
+                t = 1.0;
+                s = ((b - c) / a).clamp(0.0, 1.0);
+            }
+            (s, t)
+        }
+    };
+    ((p0 + d1 * s) - (q0 + d2 * t)).norm()
 }
 
 /// nalgebra to parry's glam pose.
@@ -637,6 +716,65 @@ mod tests {
             }
             assert!(exact <= sampled + 1e-9, "{exact} > sampled {sampled}");
             assert!(sampled - exact < 2e-3, "{exact} vs sampled {sampled}");
+        }
+    }
+
+    #[test]
+    fn segment_distances_match_a_dense_sampling() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut v = || {
+            Vector3::new(
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+            )
+        };
+        for k in 0..200 {
+            let (p0, q0) = (v(), v());
+            // Some degenerate (a point) and some parallel segments.
+            let p1 = if k % 7 == 0 { p0 } else { v() };
+            let q1 = if k % 5 == 0 {
+                q0 + (p1 - p0) * 0.5
+            } else {
+                v()
+            };
+            let got = segment_distance(p0, p1, q0, q1);
+            let n = 400;
+            let mut sampled = f64::INFINITY;
+            for i in 0..=n {
+                let a = p0 + (p1 - p0) * (i as f64 / n as f64);
+                for j in 0..=n {
+                    let b = q0 + (q1 - q0) * (j as f64 / n as f64);
+                    sampled = sampled.min((a - b).norm());
+                }
+            }
+            assert!(
+                got <= sampled + 1e-12 && sampled - got < 5e-3,
+                "{k}: {got} vs {sampled}"
+            );
+        }
+    }
+
+    #[test]
+    fn enclosing_capsules_never_overestimate_the_distance() {
+        let ur5 = Ur5::embedded();
+        let shapes = ur5.collision().shapes();
+        let mut rng = {
+            use rand::SeedableRng;
+            rand_chacha::ChaCha8Rng::seed_from_u64(3)
+        };
+        for _ in 0..300 {
+            use rand::RngExt;
+            let q: Joints = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+            let poses = ur5.collision_poses(&q);
+            for i in 3..shapes.len() {
+                for j in 0..2 {
+                    let gap = shapes[i].capsule_gap(&poses[i].1, &shapes[j], &poses[j].1);
+                    let d = shapes[i].distance(&poses[i].1, &shapes[j], &poses[j].1);
+                    assert!(gap <= d + 1e-9, "{gap} > {d}");
+                }
+            }
         }
     }
 

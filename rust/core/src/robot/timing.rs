@@ -34,6 +34,10 @@ pub enum Motion {
     ToHome,
 }
 
+/// The segments of a pick&place that depend on the grasp alone (to, descend, close, lift):
+/// a pick whose collision lies in them collides at every place point.
+pub const GRASP_SEGMENTS: usize = 4;
+
 /// A feasible action's timing: its segments in order, each with its joint path.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ActionTiming {
@@ -365,7 +369,9 @@ impl Timing {
     ///
     /// The IK branches are the nearest ones (as [`Ur5::ik_nearest`]); when that trajectory
     /// collides ([`Timing::check`]), the other branches above the object and above the
-    /// place point are tried, nearest first, and the first collision-free one is taken.
+    /// place point are tried, nearest first, and the first collision-free one is taken. If
+    /// none is, the collision reported lies in the first [`GRASP_SEGMENTS`] segments only
+    /// when no branch above the object is free.
     pub fn pick(&self, p: [f64; 2], q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
         let c = &self.cfg;
         let z_above = c.grasp_height + c.approach_height;
@@ -397,6 +403,7 @@ impl Timing {
         // only; the rest on both. The first grasp branch again, with the other place
         // branches, then the other grasp branches.
         let others = self.branches(&grasp, &self.home);
+        let mut place_side = None;
         for g in std::iter::once(g0).chain(others.into_iter().filter(|g| *g != g0)) {
             let to = self.joint_move(Motion::ToApproach, &self.home, &g);
             let Ok(down) = self.descend(g, grasp, Waypoint::Contact) else {
@@ -405,19 +412,26 @@ impl Timing {
             if self.check_segments(&[to.clone(), down.clone()], 0).is_err() {
                 continue;
             }
-            let nearest = place_part(&g).ok();
+            let nearest = place_part(&g)
+                .map_err(|e| place_side.get_or_insert(e).clone())
+                .ok();
             let others = self.branches(&place, &g).into_iter().filter_map(|b| {
                 let down2 = self.descend(b, place, Waypoint::Place).ok()?;
                 Some([self.joint_move(Motion::Transfer, &g, &b), down2])
             });
             for [transfer, down2] in nearest.into_iter().chain(others) {
                 let timing = self.pick_timing(to.clone(), down.clone(), transfer, down2);
-                if self.check(&timing).is_ok() {
-                    return Ok(timing);
+                match self.check(&timing) {
+                    Ok(()) => return Ok(timing),
+                    Err(e) => {
+                        place_side.get_or_insert(e);
+                    }
                 }
             }
         }
-        Err(collision)
+        // A collision in the grasp side ([`GRASP_SEGMENTS`]) means no branch above the object
+        // is free, whatever the place point.
+        Err(place_side.unwrap_or(collision))
     }
 
     /// The pick&place from its four chosen segments: the gripper holds, the lifts retracing

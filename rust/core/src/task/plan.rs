@@ -4,7 +4,7 @@
 
 use super::{Action, ActionKind, Task};
 use crate::push::{self, PushPlan};
-use crate::robot::timing::{ActionTiming, Infeasible};
+use crate::robot::timing::{ActionTiming, Infeasible, GRASP_SEGMENTS};
 use crate::scene::{dist, observable, on_table};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -164,7 +164,14 @@ impl Task {
         };
         let mut unreachable = None;
         let mut try_place = |q: [f64; 2]| match self.model.timing.pick(s.positions[i], q) {
-            Ok(timing) => Some(Plan::Pick { place: q, timing }),
+            Ok(timing) => Some(Ok(Plan::Pick { place: q, timing })),
+            // The arm collides grasping the object: no place point can help.
+            Err(
+                reason @ Infeasible::Collision {
+                    segment: 0..GRASP_SEGMENTS,
+                    ..
+                },
+            ) => Some(Err(Invalid::Infeasible { object: i, reason })),
             // A free point the arm cannot reach (near the base, say) is not the end: the
             // next free point may be reachable.
             Err(reason) => {
@@ -180,7 +187,7 @@ impl Task {
             let q = observable([goal[0] + rho * cos, goal[1] + rho * sin]);
             if free(q) {
                 if let Some(plan) = try_place(q) {
-                    return Ok(plan);
+                    return plan;
                 }
             }
         }
@@ -197,7 +204,7 @@ impl Task {
             let pick = rng.random_range(k..grid.len());
             grid.swap(k, pick);
             if let Some(plan) = try_place(grid[k]) {
-                return Ok(plan);
+                return plan;
             }
         }
         Err(match unreachable {
