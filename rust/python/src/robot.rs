@@ -115,7 +115,7 @@ impl PyUr5 {
         })
     }
 
-    /// Every collision shape of the arm at joint angles q (the URDF's `<collision>`
+    /// Every collision shape of the arm at joint angles q (the URDF's <collision>
     /// primitives, and the configured gripper), as dicts: 'link', 'kind' ("box",
     /// "cylinder", "capsule", "sphere"), 'pose' (4, 4) in base_link (cylinders and capsules
     /// run along its z), and 'radius' and 'length', or 'size' for a box.

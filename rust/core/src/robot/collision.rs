@@ -337,7 +337,43 @@ impl ArmShapes {
     /// `q` (touching the base counts, whatever the margin), or `None` when every one clears
     /// it. Allocation-free.
     pub fn first_contact(&self, fk: &FkChain, q: &Joints, margin: f64) -> Option<Contact> {
-        let frames = fk.joint_frames(q);
+        self.first_contact_at(&fk.joint_frames(q), margin)
+    }
+
+    /// The first contact along the straight joint-space line from `a` to `b`, checked at
+    /// `steps` evenly spaced configurations after `a` (`b` the last, exactly). Each joint's
+    /// half-angle sine and cosine advance by a rotation per step instead of a sine: their
+    /// rounding drifts by about 1e-16 a step.
+    pub fn first_contact_along(
+        &self,
+        fk: &FkChain,
+        a: &Joints,
+        b: &Joints,
+        steps: usize,
+        margin: f64,
+    ) -> Option<Contact> {
+        let mut half = a.map(|v| libm::sincos(0.5 * v));
+        let delta: [(f64, f64); 6] =
+            std::array::from_fn(|j| libm::sincos(0.5 * (b[j] - a[j]) / steps as f64));
+        for i in 1..=steps {
+            let frames = if i == steps {
+                fk.joint_frames(b)
+            } else {
+                for (h, d) in half.iter_mut().zip(&delta) {
+                    *h = (h.0 * d.1 + h.1 * d.0, h.1 * d.1 - h.0 * d.0);
+                }
+                fk.joint_frames_half(&half)
+            };
+            if let Some(c) = self.first_contact_at(&frames, margin) {
+                return Some(c);
+            }
+        }
+        None
+    }
+
+    /// [`ArmShapes::first_contact`] at the joint frames of a configuration.
+    fn first_contact_at(&self, frames: &[Isometry3<f64>; 6], margin: f64) -> Option<Contact> {
+        let frames = *frames;
         // The base cluster's poses, computed once: at most a few shapes.
         let mut base = [(Isometry3::identity(), 0usize); MAX_BASE_SHAPES];
         let mut n_base = 0;
@@ -776,6 +812,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn stepping_along_a_line_finds_what_pointwise_checks_find() {
+        let ur5 = Ur5::embedded();
+        let fk = &ur5.fk;
+        let shapes = ur5.collision();
+        let a = [0.0, -0.3, 0.0, 0.0, 0.0, 0.0];
+        let b = [0.4, -2.8 + std::f64::consts::TAU, 1.0, 0.5, -0.3, 2.0];
+        let steps = 300;
+        let along = shapes.first_contact_along(fk, &a, &b, steps, 0.01);
+        let pointwise = (1..=steps).find_map(|i| {
+            let f = i as f64 / steps as f64;
+            let q: Joints = std::array::from_fn(|j| a[j] + (b[j] - a[j]) * f);
+            shapes.first_contact(fk, &q, 0.01)
+        });
+        let (x, y) = (along.unwrap(), pointwise.unwrap());
+        assert_eq!((x.link, x.obstacle), (y.link, y.obstacle));
+        assert!((x.clearance - y.clearance).abs() < 1e-12);
+        assert!(shapes.first_contact_along(fk, &a, &a, 5, 0.01).is_none());
     }
 
     #[test]

@@ -80,10 +80,16 @@ impl FkChain {
     /// Joint k's rotated frame at `q`, for k = 1 .. 6 at index k - 1: the frame whose z is
     /// the joint's axis, turned by `q[k - 1]` (no allocation).
     pub fn joint_frames(&self, q: &Joints) -> [Isometry3<f64>; 6] {
+        self.joint_frames_half(&q.map(|v| libm::sincos(0.5 * v)))
+    }
+
+    /// [`FkChain::joint_frames`] from each joint's (sin, cos) of half its angle: a caller
+    /// stepping along a line in joint space can advance them by a product, not a sine.
+    pub fn joint_frames_half(&self, half: &[(f64, f64); 6]) -> [Isometry3<f64>; 6] {
         let mut frames = [Isometry3::identity(); 6];
         let mut t = self.fixed[0];
         for i in 0..6 {
-            rotate_z(&mut t, q[i]);
+            rotate_z_half(&mut t, half[i]);
             frames[i] = t;
             t *= self.fixed[i + 1];
         }
@@ -185,7 +191,11 @@ impl<'a> FkMemo<'a> {
 
 /// `t = t * Rz(angle)`: the quaternion product with (cos, 0, 0, sin) of the half angle.
 fn rotate_z(t: &mut Isometry3<f64>, angle: f64) {
-    let (s, c) = libm::sincos(0.5 * angle);
+    rotate_z_half(t, libm::sincos(0.5 * angle));
+}
+
+/// [`rotate_z`] from the (sin, cos) of half the angle.
+fn rotate_z_half(t: &mut Isometry3<f64>, (s, c): (f64, f64)) {
     let r = t.rotation.quaternion();
     let (w, x, y, z) = (r.w, r.i, r.j, r.k);
     t.rotation = UnitQuaternion::new_unchecked(Quaternion::new(

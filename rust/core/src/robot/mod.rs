@@ -237,6 +237,19 @@ impl Ur5 {
         self.collision.first_contact(&self.fk, q, margin)
     }
 
+    /// [`Ur5::first_contact`] along the straight joint-space line from `a` to `b`, at
+    /// `steps` evenly spaced configurations after `a` ([`ArmShapes::first_contact_along`]).
+    pub fn first_contact_along(
+        &self,
+        a: &Joints,
+        b: &Joints,
+        steps: usize,
+        margin: f64,
+    ) -> Option<Contact> {
+        self.collision
+            .first_contact_along(&self.fk, a, b, steps, margin)
+    }
+
     /// Each link's clearance to the table and to the base at `q`.
     pub fn clearances(&self, q: &Joints) -> Vec<LinkClearance> {
         self.collision.clearances(&self.fk, q)

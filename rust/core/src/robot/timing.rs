@@ -405,6 +405,9 @@ impl Timing {
         let others = self.branches(&grasp, &self.home);
         let mut place_side = None;
         for g in std::iter::once(g0).chain(others.into_iter().filter(|g| *g != g0)) {
+            if !self.free(&g) {
+                continue;
+            }
             let to = self.joint_move(Motion::ToApproach, &self.home, &g);
             let Ok(down) = self.descend(g, grasp, Waypoint::Contact) else {
                 continue;
@@ -416,6 +419,9 @@ impl Timing {
                 .map_err(|e| place_side.get_or_insert(e).clone())
                 .ok();
             let others = self.branches(&place, &g).into_iter().filter_map(|b| {
+                if !self.free(&b) {
+                    return None;
+                }
                 let down2 = self.descend(b, place, Waypoint::Place).ok()?;
                 Some([self.joint_move(Motion::Transfer, &g, &b), down2])
             });
@@ -475,6 +481,15 @@ impl Timing {
         out
     }
 
+    /// Whether the arm at `q` clears the collision margin (true with the check off).
+    fn free(&self, q: &Joints) -> bool {
+        !self.cfg.check_collisions
+            || self
+                .robot
+                .first_contact(q, self.cfg.collision_margin)
+                .is_none()
+    }
+
     /// Whether every configuration of the action keeps every link's collision shape
     /// `collision_margin` from the table and the base: the ends and IK samples of each
     /// segment, and between them, along the joint-space line the trajectory follows, at
@@ -512,16 +527,8 @@ impl Timing {
                 let steps = (max_abs_diff(a, b) / self.cfg.collision_step)
                     .ceil()
                     .max(1.0) as usize;
-                for i in 1..=steps {
-                    let f = i as f64 / steps as f64;
-                    let q = if i == steps {
-                        *b
-                    } else {
-                        std::array::from_fn(|j| a[j] + (b[j] - a[j]) * f)
-                    };
-                    if let Some(c) = self.robot.first_contact(&q, margin) {
-                        return Err(collision(c));
-                    }
+                if let Some(c) = self.robot.first_contact_along(a, b, steps, margin) {
+                    return Err(collision(c));
                 }
             }
         }
@@ -583,6 +590,9 @@ impl Timing {
             return Ok(first);
         };
         for q in self.branches(&above, &self.home) {
+            if !self.free(&q) {
+                continue; // colliding already above the start: skip building the sweep
+            }
             let to = self.joint_move(Motion::ToApproach, &self.home, &q);
             let Ok(timing) = self
                 .descend(q, above, Waypoint::Contact)
