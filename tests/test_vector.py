@@ -70,7 +70,9 @@ def run_singles(steps: int) -> list[tuple[bytes, ...]]:
                 done[i] = False
                 continue
             o, r, te, tr, info = e.step(int(actions[i]))
-            tr = tr or e._core.steps >= 40
+            # The core's step limit, as the batch applies it: a step that terminates the
+            # episode does not also truncate it.
+            tr = tr or (not te and e._core.steps >= 40)
             info["action_kind"] = int(info["action_kind"] == "push")
             rows.append((o, r, te, tr, info, True))
             done[i] = te or tr
