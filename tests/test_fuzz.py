@@ -267,7 +267,9 @@ POLICIES = [GreedyPolicy(), RandomPolicy(seed=1), LookaheadPolicy(depth=1, beam=
             np.float32,
             st.sampled_from([(46,), (2, 46), (45,), (84, 84, 3), (1, 1, 46), ()]),
             elements=st.floats(-2.0, 2.0, width=32)
-            | st.sampled_from([np.nan, np.inf, 1e30, -1e30, 1e-30]),
+            | st.sampled_from(
+                [np.nan, np.inf, *(float(np.float32(v)) for v in (1e30, -1e30, 1e-30))]
+            ),
         ),
         hnp.arrays(hnp.scalar_dtypes(), st.sampled_from([(46,), (2, 46)])),
         st.dictionaries(st.sampled_from(["state", "pixels"]), arrays, max_size=2),
