@@ -99,7 +99,15 @@ class SortCore:
 
 class Planner:
     def __init__(
-        self, config: Config, kind: str, seed: int = 0, depth: int = 2, beam: int = 4
+        self,
+        config: Config,
+        kind: str,
+        seed: int = 0,
+        depth: int = 2,
+        beam: int = 4,
+        simulations: int | None = None,
+        exploration: float | None = None,
+        fpu_reduction: float | None = None,
     ) -> None: ...
     @property
     def obs_len(self) -> int: ...

@@ -9,6 +9,8 @@ built for an env (``GreedyPolicy(env)``, wrapped or not, single or vectorized) o
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 from collections.abc import Mapping
 from typing import Any
@@ -62,7 +64,7 @@ class PlannerPolicy:
         seed: int = 0,
         *,
         config: ConfigLike = None,
-        **planner_args: int,
+        **planner_args: float,
     ) -> None:
         self.config = planning_config(env, config, type(self).__name__)
         self.seed = seed
@@ -171,15 +173,82 @@ class LookaheadPolicy(PlannerPolicy):
         super().__init__(env, seed, config=config, depth=depth, beam=beam)
 
 
+#: Most MCTS simulations per decision (the core's bound: about a minute at n = 10).
+MAX_SIMULATIONS = 100_000
+
+
+def _simulations(value: Any) -> int:
+    """``value`` as a simulation budget, or ``ValueError`` naming it."""
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if ok and 1 <= int(value) <= MAX_SIMULATIONS:
+        return int(value)
+    raise ValueError(
+        f"simulations = {value!r} is out of range: need an integer in [1, {MAX_SIMULATIONS}]"
+    )
+
+
+def _constant(name: str, value: Any) -> float:
+    """``value`` as a finite number >= 0, or ``ValueError`` naming it."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok and math.isfinite(value) and value >= 0:
+        return float(value)
+    raise ValueError(f"{name} = {value!r} is out of range: need a finite number >= 0")
+
+
+class MCTSPolicy(PlannerPolicy):
+    """Monte Carlo tree search (PUCT) over the valid picks and pushes, ``simulations`` node
+    expansions per decision, minimising the completion time: the time spent plus the cost of
+    finishing by pick&place from the leaf (failures pay ``task.failure_penalty``). Subtrees
+    searched to the end close, so small tables are searched exhaustively. ``exploration`` is
+    PUCT's constant on normalised values and ``fpu_reduction`` how much worse than its
+    parent's best an unvisited child counts (larger: deeper before wider)."""
+
+    kind = "mcts"
+
+    def __init__(
+        self,
+        env: Any = None,
+        simulations: int = 100,
+        seed: int = 0,
+        *,
+        config: ConfigLike = None,
+        exploration: float = 1.0,
+        fpu_reduction: float = 0.25,
+    ) -> None:
+        self.simulations = _simulations(simulations)
+        self.exploration = _constant("exploration", exploration)
+        self.fpu_reduction = _constant("fpu_reduction", fpu_reduction)
+        super().__init__(
+            env,
+            seed,
+            config=config,
+            simulations=self.simulations,
+            exploration=self.exploration,
+            fpu_reduction=self.fpu_reduction,
+        )
+
+    def __repr__(self) -> str:
+        return f"MCTSPolicy(simulations={self.simulations}, seed={self.seed})"
+
+
 NAMES = (
-    "pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead", "random",
+    "pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead", "mcts",
+    "random",
 )  # fmt: skip
 
 
 def make_policy(
-    name: str, config: ConfigLike = None, seed: int = 0, depth: int = 2, beam: int = 3
+    name: str,
+    config: ConfigLike = None,
+    seed: int = 0,
+    depth: int = 2,
+    beam: int = 3,
+    simulations: int = 100,
 ) -> PlannerPolicy:
-    """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's."""
+    """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's,
+    ``simulations`` MCTS's budget."""
+    if name == "mcts":
+        return MCTSPolicy(simulations=simulations, config=config, seed=seed)
     if name == "pick_place":
         return PickPlacePolicy(config=config, seed=seed, order="random")
     if name == "pick_place_greedy":

@@ -3,14 +3,17 @@
 use crate::config::PyConfig;
 use crate::env::model;
 use crate::errors::guard;
-use forearm_push_core::planner::{PickOrder, Planner, PlannerError, PlannerKind};
+use forearm_push_core::planner::{
+    MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_SIMULATIONS,
+};
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
 /// A planner: "greedy", "time_aware_greedy", "pick_place" (random order),
-/// "pick_place_greedy", "random" or "lookahead" (with depth and beam).
+/// "pick_place_greedy", "random", "lookahead" (with depth and beam) or "mcts" (with
+/// simulations, exploration and fpu_reduction).
 #[pyclass(name = "Planner", module = "forearm_push._core")]
 pub struct PyPlanner {
     /// One planner per worker thread; decisions are pure functions of (seed, observation), and
@@ -30,13 +33,20 @@ fn or_zero(a: Option<usize>) -> i64 {
 #[pymethods]
 impl PyPlanner {
     #[new]
-    #[pyo3(signature = (config, kind, seed=0, depth=2, beam=4))]
+    #[pyo3(signature = (
+        config, kind, seed=0, depth=2, beam=4, simulations=None, exploration=None,
+        fpu_reduction=None
+    ))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         config: PyRef<'_, PyConfig>,
         kind: &str,
         seed: u64,
         depth: usize,
         beam: usize,
+        simulations: Option<i64>,
+        exploration: Option<f64>,
+        fpu_reduction: Option<f64>,
     ) -> PyResult<PyPlanner> {
         let kind = match kind {
             "greedy" => PlannerKind::Greedy,
@@ -45,10 +55,27 @@ impl PyPlanner {
             "pick_place_greedy" => PlannerKind::PickPlace(PickOrder::Greedy),
             "random" => PlannerKind::Random,
             "lookahead" => PlannerKind::Lookahead { depth, beam },
+            "mcts" => {
+                let defaults = MctsParams::default();
+                let simulations = match simulations {
+                    None => defaults.simulations,
+                    // Negative budgets get the core's message, not an overflow.
+                    Some(s) => usize::try_from(s).map_err(|_| {
+                        PyValueError::new_err(format!(
+                            "mcts simulations = {s} is out of range: in [1, {MAX_SIMULATIONS}]"
+                        ))
+                    })?,
+                };
+                PlannerKind::Mcts(MctsParams {
+                    simulations,
+                    exploration: exploration.unwrap_or(defaults.exploration),
+                    fpu_reduction: fpu_reduction.unwrap_or(defaults.fpu_reduction),
+                })
+            }
             other => {
                 return Err(PyValueError::new_err(format!(
                     "unknown planner {other:?}: one of greedy, time_aware_greedy, pick_place, \
-                     pick_place_greedy, random, lookahead"
+                     pick_place_greedy, random, lookahead, mcts"
                 )))
             }
         };

@@ -137,6 +137,8 @@ pub struct StepResult {
     pub reward: f64,
     /// Episode status after the step.
     pub status: Status,
+    /// The failure penalty charged (s, in `reward`): 0 unless the step failed the episode.
+    pub penalty: f64,
     /// The step limit was reached.
     pub truncated: bool,
 }
@@ -496,14 +498,18 @@ impl Task {
         // with the default per-object bound, the failing step then returns less than
         // finishing by pick&place from where it was chosen, and less than finishing from
         // where it ended.
-        if self.state.status.is_failure() {
+        let penalty = if self.state.status.is_failure() {
             let unsorted = unsorted_before.max(self.unsorted_count());
-            reward -= unsorted as f64 * self.failure_penalty_per_object();
-        }
+            unsorted as f64 * self.failure_penalty_per_object()
+        } else {
+            0.0
+        };
+        reward -= penalty;
         Ok(StepResult {
             outcome,
             reward,
             status: self.state.status,
+            penalty,
             truncated: self.state.status == Status::Running && self.state.steps >= task.max_steps,
         })
     }

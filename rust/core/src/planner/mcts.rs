@@ -1,0 +1,355 @@
+//! Monte Carlo tree search (PUCT) over the high-level actions, minimising the completion time.
+//!
+//! Each node is a snapshot of the planner's task after a sequence of valid actions; its edges
+//! are the node's valid actions. A simulation descends by the PUCT rule, expands one new
+//! child by stepping its action, evaluates it, and backs the result up. A node's value is
+//! the time spent from the root plus an estimate of the time left: by default the cost of
+//! finishing by pick&place from there (each unsorted object's planned pick, an executable
+//! plan, so the estimate is an upper bound), or what an [`Evaluator`] says. Terminal nodes are
+//! exact: success costs the time spent, failure also its failure penalty
+//! (`task.failure_penalty`, as the env charges it).
+//!
+//! The model is deterministic, so every backed-up value is the cost of a plan the search
+//! could follow: a node keeps the best (lowest) one found below it, and PUCT ranks children
+//! by that, normalised between the cost of finishing by pick&place from the root (0) and
+//! the best plan found (1). A subtree whose leaves are all terminal is closed and never
+//! visited again, so small tables are searched exhaustively and the search stops early.
+//! The decision is the root child of the best plan (ties: more visits, then the node's
+//! shuffled order). Ties in selection go to a per-node order shuffled by the decision's
+//! generator, so the search is a pure function of (seed, observation).
+
+use super::Planner;
+use crate::task::{ActionKind, Status, Task, TaskState};
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+/// Most simulations per decision: about a minute of search at n = 10.
+pub const MAX_SIMULATIONS: usize = 100_000;
+
+/// Normalised value below which a plan counts no worse (failures, say), so one disaster does
+/// not squash the spread of the others.
+const VALUE_FLOOR: f64 = -1.0;
+
+/// Smallest normalisation span, as a share of the pick&place cost from the root: before the
+/// search finds anything better than pick&place, values still spread.
+const MIN_SPAN: f64 = 0.05;
+
+/// Search parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MctsParams {
+    /// Simulations per decision, each expanding one node (in `1..=MAX_SIMULATIONS`).
+    pub simulations: usize,
+    /// PUCT exploration constant `c` on normalised values (finite, >= 0).
+    pub exploration: f64,
+    /// First-play urgency: an unvisited child is valued as its parent's best minus this
+    /// (normalised; finite, >= 0). Larger values search deeper before wider.
+    pub fpu_reduction: f64,
+}
+
+impl Default for MctsParams {
+    fn default() -> MctsParams {
+        MctsParams {
+            simulations: 100,
+            exploration: 1.0,
+            fpu_reduction: 0.25,
+        }
+    }
+}
+
+/// What guides the search at a new node: a prior over its valid actions and, optionally,
+/// an estimate of the seconds left. The hook for a learned model (PUCT's policy and value
+/// heads); it must be deterministic for decisions to stay pure, and `Sync` so planners can
+/// live in a shared binding object.
+pub trait Evaluator: Send + Sync {
+    /// Writes a non-negative weight per valid action (`valid[k]` is an action index, pick i
+    /// at i, push i at N + i; weights are normalised by the search, all zeros means uniform)
+    /// into `priors`, and returns the seconds it estimates finishing takes from `task`'s
+    /// state, or `None` for the built-in pick&place estimate. `task` is the node's state
+    /// (`Task::write_obs` gives its observation); leave it as it is.
+    fn evaluate(&mut self, task: &Task, valid: &[usize], priors: &mut [f64]) -> Option<f64>;
+}
+
+/// The default guide: a uniform prior and the pick&place estimate.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Uniform;
+
+impl Evaluator for Uniform {
+    fn evaluate(&mut self, _: &Task, _: &[usize], priors: &mut [f64]) -> Option<f64> {
+        priors.fill(1.0);
+        None
+    }
+}
+
+struct Node {
+    /// The state after the action (with its plans cached); `None` when terminal.
+    state: Option<TaskState>,
+    /// Seconds from the root to here, failure penalty included.
+    spent: f64,
+    /// Valid actions, in the node's tie-break order.
+    actions: Vec<usize>,
+    /// Normalised prior per action.
+    priors: Vec<f64>,
+    children: Vec<Option<usize>>,
+    visits: u32,
+    /// Lowest plan cost found through this node (s).
+    best: f64,
+    /// Every leaf below is terminal: nothing left to search.
+    closed: bool,
+}
+
+/// The search of one decision.
+struct Search<'a> {
+    planner: &'a mut Planner,
+    evaluator: &'a mut dyn Evaluator,
+    params: MctsParams,
+    rng: ChaCha8Rng,
+    nodes: Vec<Node>,
+    /// Finishing by pick&place from the root (s): normalised value 0.
+    reference: f64,
+    /// Lowest plan cost found (s): normalised value 1.
+    best: f64,
+}
+
+impl Planner {
+    /// The first action of the best plan MCTS finds from the loaded observation, or `None`
+    /// when no action is valid.
+    pub(super) fn mcts(
+        &mut self,
+        params: MctsParams,
+        evaluator: &mut dyn Evaluator,
+        rng: ChaCha8Rng,
+    ) -> Option<usize> {
+        let root_state = self.task.get_state();
+        let mut search = Search {
+            planner: self,
+            evaluator,
+            params,
+            rng,
+            nodes: Vec::new(),
+            reference: 0.0,
+            best: f64::INFINITY,
+        };
+        let choice = search.run();
+        self.task.restore(root_state);
+        choice
+    }
+}
+
+impl Search<'_> {
+    fn run(&mut self) -> Option<usize> {
+        let (root, estimate) = self.open(0.0);
+        if self.nodes[root].actions.is_empty() {
+            return None;
+        }
+        self.reference = estimate;
+        self.best = estimate;
+        if self.nodes[root].actions.len() == 1 {
+            return Some(self.nodes[root].actions[0]);
+        }
+        for _ in 0..self.params.simulations {
+            if self.nodes[root].closed || !self.simulate(root) {
+                break;
+            }
+        }
+        let node = &self.nodes[root];
+        let mut choice: Option<(f64, u32, usize)> = None;
+        for (k, child) in node.children.iter().enumerate() {
+            let Some(c) = *child else { continue };
+            let (best, visits) = (self.nodes[c].best, self.nodes[c].visits);
+            let better = match choice {
+                None => true,
+                Some((b, v, _)) => best < b || (best == b && visits > v),
+            };
+            if better {
+                choice = Some((best, visits, k));
+            }
+        }
+        choice.map(|(_, _, k)| node.actions[k])
+    }
+
+    /// A node for the task's current (running) state, `spent` seconds from the root, with
+    /// its valid actions, priors and estimate of the time left.
+    fn open(&mut self, spent: f64) -> (usize, f64) {
+        let task = &mut self.planner.task;
+        let n = task.scene().len();
+        let slots = task.slots();
+        let mut actions = Vec::with_capacity(2 * n);
+        let mut finish = 0.0;
+        for i in 0..n {
+            if task.is_sorted(i) {
+                continue;
+            }
+            let pick = task.plan(pick(i));
+            let push = task.plan(push(i));
+            if let Ok(p) = &pick {
+                actions.push(i);
+                finish += p.duration();
+            } else {
+                // No pick now: it may be once the goal clears. The worst pick stands in,
+                // and an object no action moves at all is as good as failed.
+                finish += task.model().timing.pick_time_bound();
+                if push.is_err() {
+                    finish += task.failure_penalty_per_object();
+                }
+            }
+            if push.is_ok() {
+                actions.push(slots + i);
+            }
+        }
+        actions.shuffle(&mut self.rng);
+        let mut priors = vec![0.0; actions.len()];
+        let value = self.evaluator.evaluate(task, &actions, &mut priors);
+        let estimate = value.filter(|v| v.is_finite()).unwrap_or(finish);
+        normalise(&mut priors);
+        let k = actions.len();
+        self.nodes.push(Node {
+            state: Some(task.get_state()),
+            spent,
+            actions,
+            priors,
+            children: vec![None; k],
+            visits: 0,
+            best: spent + estimate,
+            closed: k == 0,
+        });
+        (self.nodes.len() - 1, estimate)
+    }
+
+    /// The normalised value of a plan costing `cost`.
+    fn value(&self, cost: f64) -> f64 {
+        let span = (self.reference - self.best).max(MIN_SPAN * self.reference.max(1e-9));
+        ((self.reference - cost) / span).max(VALUE_FLOOR)
+    }
+
+    /// One simulation from `root`: false when nothing is left to expand.
+    fn simulate(&mut self, root: usize) -> bool {
+        'descend: loop {
+            if self.nodes[root].closed {
+                return false;
+            }
+            let mut path = vec![root];
+            let mut node = root;
+            let leaf_cost = loop {
+                let Some(k) = self.select(node) else {
+                    // Every child is closed, so this node is too: descend again. Each
+                    // retry closes a node, so the loop ends.
+                    self.nodes[node].closed = true;
+                    continue 'descend;
+                };
+                match self.nodes[node].children[k] {
+                    Some(child) => {
+                        node = child;
+                        path.push(node);
+                    }
+                    None => {
+                        let (child, cost) = self.expand(node, k);
+                        path.push(child);
+                        break cost;
+                    }
+                }
+            };
+            self.best = self.best.min(leaf_cost);
+            let mut closing = true;
+            for &i in path.iter().rev() {
+                let all_closed = closing
+                    && self.nodes[i]
+                        .children
+                        .iter()
+                        .all(|c| c.is_some_and(|c| self.nodes[c].closed));
+                let n = &mut self.nodes[i];
+                n.visits += 1;
+                n.best = n.best.min(leaf_cost);
+                // Finished subtrees close bottom-up.
+                closing = n.closed || all_closed;
+                n.closed = closing;
+            }
+            return true;
+        }
+    }
+
+    /// The child slot PUCT picks at `node`, skipping closed subtrees; ties go to the lowest
+    /// slot (the node's shuffled order).
+    fn select(&self, node: usize) -> Option<usize> {
+        let n = &self.nodes[node];
+        let sqrt_visits = f64::from(n.visits).sqrt();
+        let first_play = self.value(n.best) - self.params.fpu_reduction;
+        let mut best: Option<(f64, usize)> = None;
+        for (k, child) in n.children.iter().enumerate() {
+            let (q, visits) = match *child {
+                Some(c) if self.nodes[c].closed => continue,
+                Some(c) => (self.value(self.nodes[c].best), self.nodes[c].visits),
+                None => (first_play, 0),
+            };
+            let score =
+                q + self.params.exploration * n.priors[k] * sqrt_visits / f64::from(1 + visits);
+            if best.is_none_or(|(s, _)| score > s) {
+                best = Some((score, k));
+            }
+        }
+        best.map(|(_, k)| k)
+    }
+
+    /// Steps action slot `k` of `node` and adds the child: its id and the cost of the plan
+    /// through it (time spent plus the estimate left).
+    fn expand(&mut self, node: usize, k: usize) -> (usize, f64) {
+        let parent = &self.nodes[node];
+        let action = parent.actions[k];
+        let spent = parent.spent;
+        let state = parent.state.clone().expect("an expanded node is running");
+        let task = &mut self.planner.task;
+        task.restore(state);
+        let r = task
+            .step(action as i64)
+            .expect("a valid action of a running state steps");
+        let spent = spent + r.outcome.duration + r.penalty;
+        let (child, cost) = if r.status == Status::Running {
+            let (child, estimate) = self.open(spent);
+            (child, spent + estimate)
+        } else {
+            self.nodes.push(Node {
+                state: None,
+                spent,
+                actions: Vec::new(),
+                priors: Vec::new(),
+                children: Vec::new(),
+                visits: 0,
+                best: spent,
+                closed: true,
+            });
+            (self.nodes.len() - 1, spent)
+        };
+        self.nodes[node].children[k] = Some(child);
+        (child, cost)
+    }
+}
+
+fn pick(object: usize) -> crate::task::Action {
+    crate::task::Action {
+        kind: ActionKind::Pick,
+        object,
+    }
+}
+
+fn push(object: usize) -> crate::task::Action {
+    crate::task::Action {
+        kind: ActionKind::Push,
+        object,
+    }
+}
+
+/// Scales weights to sum 1; negative or non-finite weights count 0, and no weight at all
+/// means uniform.
+fn normalise(priors: &mut [f64]) {
+    for p in priors.iter_mut() {
+        if !(p.is_finite() && *p > 0.0) {
+            *p = 0.0;
+        }
+    }
+    let total: f64 = priors.iter().sum();
+    if total > 0.0 && total.is_finite() {
+        priors.iter_mut().for_each(|p| *p /= total);
+    } else {
+        let k = priors.len().max(1) as f64;
+        priors.fill(1.0 / k);
+    }
+}

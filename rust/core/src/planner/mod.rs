@@ -1,0 +1,230 @@
+//! Planners over the high-level actions: the paper's greedy search, its pick&place baseline,
+//! and three planners beyond the paper (time-aware greedy, beam lookahead, MCTS).
+//!
+//! A planner needs only what an observation holds: it rebuilds the table from it, so it
+//! works through any wrapper. Random choices draw from a generator seeded by the planner's
+//! seed and the observation, so a decision is a pure function of (seed, observation):
+//! single and batched calls agree.
+
+mod greedy;
+mod lookahead;
+mod mcts;
+
+pub use lookahead::{MAX_BEAM, MAX_DEPTH};
+pub use mcts::{Evaluator, MctsParams, Uniform, MAX_SIMULATIONS};
+
+use crate::task::{Action, ActionKind, Model, Task};
+use greedy::score;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// Order of a pick&place-only planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PickOrder {
+    /// Any unsorted object, uniformly (the paper's baseline).
+    Random,
+    /// The pick that lowers the heuristic most.
+    Greedy,
+}
+
+/// Which planner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlannerKind {
+    /// The paper's: lowest predicted heuristic over every valid pick and push.
+    Greedy,
+    /// Largest predicted heuristic decrease per second of duration.
+    TimeAwareGreedy,
+    /// Picks only.
+    PickPlace(PickOrder),
+    /// A uniformly random valid action.
+    Random,
+    /// Beam search over action sequences minimising the estimated completion time.
+    Lookahead {
+        /// Actions deep (>= 1).
+        depth: usize,
+        /// States kept per level (>= 1).
+        beam: usize,
+    },
+    /// Monte Carlo tree search (PUCT) over completion time.
+    Mcts(MctsParams),
+}
+
+/// Why a planner could not be built or asked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlannerError {
+    /// The observation length does not match the config's slots.
+    #[error("observation has {got} entries, expected {expected}")]
+    ObservationLength {
+        /// Entries given.
+        got: usize,
+        /// 4 N + 6.
+        expected: usize,
+    },
+    /// The observation holds a non-finite value.
+    #[error("observation entry {0} is not finite")]
+    NotFinite(usize),
+    /// A lookahead parameter is zero or too large (the search would run for minutes).
+    #[error("lookahead {name} = {value} is out of range: in [1, {max}]")]
+    LookaheadRange {
+        /// `depth` or `beam`.
+        name: &'static str,
+        /// The value given.
+        value: usize,
+        /// The largest allowed.
+        max: usize,
+    },
+    /// The MCTS simulation budget is zero or too large.
+    #[error("mcts simulations = {value} is out of range: in [1, {max}]", max = MAX_SIMULATIONS)]
+    Simulations {
+        /// The value given.
+        value: usize,
+    },
+    /// An MCTS constant is negative or not finite.
+    #[error("mcts {name} = {value} is out of range: a finite number >= 0")]
+    MctsConstant {
+        /// `exploration` or `fpu_reduction`.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+}
+
+/// A planner bound to a model; reusable across decisions.
+pub struct Planner {
+    kind: PlannerKind,
+    seed: u64,
+    task: Task,
+    /// MCTS's priors and leaf values.
+    evaluator: Box<dyn Evaluator>,
+}
+
+/// FNV-1a over the observation's bits, mixed with the seed.
+fn obs_seed(seed: u64, obs: &[f32]) -> u64 {
+    obs.iter().fold(0xcbf2_9ce4_8422_2325 ^ seed, |h, v| {
+        (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+impl Planner {
+    /// A planner of `kind` for tasks of `model`; `seed` drives its random choices. MCTS
+    /// searches with a uniform prior and the pick&place estimate ([`Uniform`]).
+    pub fn new(model: Arc<Model>, kind: PlannerKind, seed: u64) -> Result<Planner, PlannerError> {
+        Planner::with_evaluator(model, kind, seed, Box::new(Uniform))
+    }
+
+    /// A planner whose MCTS takes its priors and leaf values from `evaluator` (a learned
+    /// model, say); other kinds ignore it.
+    pub fn with_evaluator(
+        model: Arc<Model>,
+        kind: PlannerKind,
+        seed: u64,
+        evaluator: Box<dyn Evaluator>,
+    ) -> Result<Planner, PlannerError> {
+        match kind {
+            PlannerKind::Lookahead { depth, beam } => {
+                for (name, value, max) in [("depth", depth, MAX_DEPTH), ("beam", beam, MAX_BEAM)] {
+                    if !(1..=max).contains(&value) {
+                        return Err(PlannerError::LookaheadRange { name, value, max });
+                    }
+                }
+            }
+            PlannerKind::Mcts(p) => {
+                if !(1..=MAX_SIMULATIONS).contains(&p.simulations) {
+                    return Err(PlannerError::Simulations {
+                        value: p.simulations,
+                    });
+                }
+                for (name, value) in [
+                    ("exploration", p.exploration),
+                    ("fpu_reduction", p.fpu_reduction),
+                ] {
+                    if !(value.is_finite() && value >= 0.0) {
+                        return Err(PlannerError::MctsConstant { name, value });
+                    }
+                }
+            }
+            _ => {}
+        }
+        Ok(Planner {
+            kind,
+            seed,
+            task: Task::new(model),
+            evaluator,
+        })
+    }
+
+    /// The planner's kind.
+    pub fn kind(&self) -> PlannerKind {
+        self.kind
+    }
+
+    /// Length of the state observations it decides on.
+    pub fn obs_len(&self) -> usize {
+        self.task.obs_len()
+    }
+
+    /// The action for the table in `obs`, or `None` when no action is valid.
+    pub fn decide(&mut self, obs: &[f32]) -> Result<Option<usize>, PlannerError> {
+        let expected = self.task.obs_len();
+        if obs.len() != expected {
+            return Err(PlannerError::ObservationLength {
+                got: obs.len(),
+                expected,
+            });
+        }
+        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+            return Err(PlannerError::NotFinite(i));
+        }
+        let seed = obs_seed(self.seed, obs);
+        self.task.load_observation(obs, seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ok(match self.kind {
+            PlannerKind::Greedy => {
+                self.best(&[ActionKind::Pick, ActionKind::Push], |t, o| -score(t, o))
+            }
+            PlannerKind::TimeAwareGreedy => {
+                let h0 = self.task.heuristic();
+                self.best(&[ActionKind::Pick, ActionKind::Push], |t, o| {
+                    (h0 - score(t, o)) / o.duration.max(1e-9)
+                })
+            }
+            PlannerKind::PickPlace(PickOrder::Greedy) => {
+                self.best(&[ActionKind::Pick], |t, o| -score(t, o))
+            }
+            PlannerKind::PickPlace(PickOrder::Random) => self.random_valid(&mut rng, true),
+            PlannerKind::Random => self.random_valid(&mut rng, false),
+            PlannerKind::Lookahead { depth, beam } => self.lookahead(depth, beam),
+            PlannerKind::Mcts(params) => {
+                // Taken out for the search, which borrows the planner.
+                let mut evaluator = std::mem::replace(&mut self.evaluator, Box::new(Uniform));
+                let choice = self.mcts(params, evaluator.as_mut(), rng);
+                self.evaluator = evaluator;
+                choice
+            }
+        })
+    }
+
+    fn valid_actions(&mut self, kinds: &[ActionKind]) -> Vec<Action> {
+        let n = self.task.scene().len();
+        let mut out = Vec::with_capacity(2 * n);
+        for &kind in kinds {
+            for object in 0..n {
+                let a = Action { kind, object };
+                if self.task.plan(a).is_ok() {
+                    out.push(a);
+                }
+            }
+        }
+        out
+    }
+
+    fn index(&self, a: Action) -> usize {
+        a.object
+            + if a.kind == ActionKind::Push {
+                self.task.slots()
+            } else {
+                0
+            }
+    }
+}
