@@ -163,7 +163,7 @@ def experiment(args: argparse.Namespace) -> int:
     if args.paper_scale:
         settings.scenes = exp.PAPER_SCALE_SCENES
         settings.out = exp.PAPER_SCALE_OUT
-    for name in ("scenes", "n_min", "n_max", "methods", "workers", "out", "config"):
+    for name in ("scenes", "n_min", "n_max", "methods", "budgets", "workers", "out", "config"):
         value = getattr(args, name)
         if value is not None:
             setattr(settings, name, value)
@@ -224,6 +224,15 @@ def parser() -> Parser:
         choices=NAMES,
         metavar="METHOD",
         help=f"methods to run, of {', '.join(NAMES)} (default: {' '.join(exp.METHODS)})",
+    )
+    p_exp.add_argument(
+        "--budgets",
+        type=POSITIVE,
+        nargs="*",
+        default=None,
+        metavar="SIMULATIONS",
+        help="also MCTS's time/quality curve at these simulation budgets, on the first "
+        "budget_scenes scenes per count (none given: no curve; default: the settings')",
     )
     p_exp.add_argument(
         "--workers", type=NON_NEGATIVE, default=None, help="processes (default: 0, one per core)"

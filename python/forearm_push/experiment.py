@@ -3,7 +3,9 @@
 Every method runs on the same scenes (scene k of count n comes from seed ``seed + 1000 n + k``),
 the episodes spread over worker processes. Output: a table on the terminal, ``episodes.csv``
 (one row per episode), ``results.csv``, ``results.json`` and ``completion_time.png`` (in the
-style of the paper's Fig. 3).
+style of the paper's Fig. 3). With ``budgets`` set, MCTS also runs at each budget on the
+first ``budget_scenes`` scenes of every count, for its time/quality curve:
+``budget_curve.csv`` and ``budget_curve.png``.
 """
 
 from __future__ import annotations
@@ -11,9 +13,10 @@ from __future__ import annotations
 import csv
 import json
 import os
+import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -24,7 +27,7 @@ from rich.table import Table
 from tqdm import tqdm
 
 from forearm_push.config import ConfigLike, load_config
-from forearm_push.policies import NAMES, make_policy
+from forearm_push.policies import MAX_SIMULATIONS, NAMES, make_policy
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
@@ -33,7 +36,7 @@ PAPER_SCALE_OUT = "results/paper_scale"
 METHODS = ("pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead")
 EXPERIMENT_KEYS = {
     "n_min", "n_max", "scenes", "seed", "methods", "lookahead_depth", "lookahead_beam",
-    "workers", "out", "config",
+    "mcts_simulations", "budgets", "budget_scenes", "workers", "out", "config",
 }  # fmt: skip
 
 
@@ -53,6 +56,11 @@ class Settings:
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     lookahead_depth: int = 2
     lookahead_beam: int = 3
+    mcts_simulations: int = 100
+    #: MCTS simulation budgets of the time/quality curve (empty: no curve).
+    budgets: list[int] = field(default_factory=list)
+    #: Scenes per object count of the curve (the first of the experiment's).
+    budget_scenes: int = 20
     workers: int = 0
     out: str = "results/experiment"
     config: ConfigLike = None
@@ -76,7 +84,7 @@ class Settings:
     def validate(self) -> None:
         """Raise ``SettingsError`` naming the first bad field."""
         for name in ("n_min", "n_max", "scenes", "seed", "lookahead_depth", "lookahead_beam",
-                     "workers"):  # fmt: skip
+                     "mcts_simulations", "budget_scenes", "workers"):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise SettingsError(f"{name} = {value!r}: need an integer")
@@ -95,6 +103,19 @@ class Settings:
             raise SettingsError(f"unknown methods {bad}: choose from {list(NAMES)}")
         if self.lookahead_depth < 1 or self.lookahead_beam < 1:
             raise SettingsError("lookahead_depth and lookahead_beam must be at least 1")
+        budgets = self.budgets if isinstance(self.budgets, list) else [self.budgets]
+        for name, value in [("mcts_simulations", self.mcts_simulations)] + [
+            ("budgets", b) for b in budgets
+        ]:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+            if not (ok and 1 <= value <= MAX_SIMULATIONS):
+                raise SettingsError(
+                    f"{name}: {value!r} is not a simulation budget in [1, {MAX_SIMULATIONS}]"
+                )
+        if not isinstance(self.budgets, list):
+            raise SettingsError(f"budgets = {self.budgets!r}: need a list of budgets")
+        if self.budget_scenes < 1:
+            raise SettingsError(f"budget_scenes = {self.budget_scenes}: need at least 1")
         if not isinstance(self.out, str):
             raise SettingsError(f"out = {self.out!r}: need a folder path")
 
@@ -114,6 +135,9 @@ class Episode:
     pushes: int
     invalid: int
     steps: int
+    #: CPU seconds the policy spent deciding (this process's thread): not compared, since
+    #: it varies from run to run.
+    decide_seconds: float = field(default=0.0, compare=False)
 
 
 def scene_seed(settings: Settings, n: int, k: int) -> int:
@@ -137,9 +161,12 @@ def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings)
     masks = getattr(policy, "uses_masks", False)
     picks = pushes = invalid = steps = 0
     done = False
+    decide = 0.0
     while not done:
         kwargs = {"action_masks": table.action_masks()} if masks else {}
+        start = time.thread_time()
         action, _ = policy.predict(obs, **kwargs)
+        decide += time.thread_time() - start
         obs, _, terminated, truncated, info = env.step(int(action))
         steps += 1
         if not info["action_valid"]:
@@ -152,7 +179,7 @@ def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings)
     env.close()
     return Episode(
         method, n, k, h0, float(info["elapsed"]), bool(info["is_success"]),
-        picks, pushes, invalid, steps,
+        picks, pushes, invalid, steps, decide,
     )  # fmt: skip
 
 
@@ -177,9 +204,32 @@ def describe(method: str, episodes: list[Episode]) -> str:
 
 def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
     policy = make_policy(
-        method, settings.config, settings.seed, settings.lookahead_depth, settings.lookahead_beam
-    )
+        method, settings.config, settings.seed, settings.lookahead_depth,
+        settings.lookahead_beam, settings.mcts_simulations,
+    )  # fmt: skip
     return [run_episode(policy, method, n, k, settings) for k in ks]
+
+
+Job = tuple[str, int, list[int], Settings]
+
+
+def _run_jobs(jobs: list[Job], workers: int, progress: bool) -> list[list[Episode]]:
+    """Each job's episodes, in job order, over ``workers`` processes (0: one per core)."""
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc="episodes", disable=not progress)
+    if workers == 1:
+        results = []
+        for job in jobs:
+            results.append(_run_batch(*job))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_batch, *job) for job in jobs]
+            for _ in as_completed(futures):
+                bar.update()
+            results = [f.result() for f in futures]
+    bar.close()
+    return results
 
 
 def run(settings: Settings, progress: bool = True) -> list[Episode]:
@@ -187,23 +237,61 @@ def run(settings: Settings, progress: bool = True) -> list[Episode]:
     settings.validate()
     load_config(settings.config)  # fail before starting workers
     counts = range(settings.n_min, settings.n_max + 1)
-    jobs = [(m, n, [k]) for n in counts for k in range(settings.scenes) for m in settings.methods]
-    workers = settings.workers or os.cpu_count() or 1
-    episodes: list[Episode] = []
-    bar = tqdm(total=len(jobs), desc="episodes", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            episodes.extend(_run_batch(*job, settings))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_batch, *job, settings) for job in jobs]
-            for future in as_completed(futures):
-                episodes.extend(future.result())
-                bar.update()
-    bar.close()
+    jobs = [
+        (m, n, [k], settings) for n in counts for k in range(settings.scenes)
+        for m in settings.methods
+    ]  # fmt: skip
+    episodes = [e for r in _run_jobs(jobs, settings.workers, progress) for e in r]
     episodes.sort(key=lambda e: (settings.methods.index(e.method), e.n, e.scene))
     return episodes
+
+
+def run_budgets(settings: Settings, progress: bool = True) -> dict[int, list[Episode]]:
+    """MCTS at each of ``settings.budgets`` on the first ``budget_scenes`` scenes of every
+    count (the experiment's scenes), and pick&place on them as the baseline (key 0)."""
+    settings.validate()
+    load_config(settings.config)
+    counts = range(settings.n_min, settings.n_max + 1)
+    scenes = range(min(settings.budget_scenes, settings.scenes))
+    runs = [(0, BASELINE, settings)] + [
+        (b, "mcts", replace(settings, mcts_simulations=b)) for b in settings.budgets
+    ]
+    jobs = [(m, n, [k], s) for _, m, s in runs for n in counts for k in scenes]
+    results = iter(_run_jobs(jobs, settings.workers, progress))
+    per_run = len(counts) * len(scenes)
+    return {b: [e for _ in range(per_run) for e in next(results)] for b, _, _ in runs}
+
+
+def budget_curve(by_budget: dict[int, list[Episode]]) -> list[dict[str, Any]]:
+    """Per budget and object count (and ``n = "avg"`` over counts): MCTS's mean completion
+    time, its reduction against pick&place on the same scenes, and its CPU time per
+    decision (ms)."""
+    base = by_budget[0]
+    counts = sorted({e.n for e in base})
+    base_mean = {n: np.mean([e.time for e in base if e.n == n]) for n in counts}
+    rows: list[dict[str, Any]] = []
+    for budget in sorted(b for b in by_budget if b > 0):
+        eps = by_budget[budget]
+        mine = []
+        for n in counts:
+            at_n = [e for e in eps if e.n == n]
+            mean = float(np.mean([e.time for e in at_n]))
+            mine.append({
+                "budget": budget, "n": n, "scenes": len(at_n), "time_mean": mean,
+                "reduction_vs_pick_place": float(1 - mean / base_mean[n]),
+                "decision_ms": 1000 * sum(e.decide_seconds for e in at_n)
+                / sum(e.steps for e in at_n),
+                "success_rate": float(np.mean([e.success for e in at_n])),
+            })  # fmt: skip
+        rows.extend(mine)
+        rows.append({
+            "budget": budget, "n": "avg", "scenes": len(eps),
+            "time_mean": float(np.mean([r["time_mean"] for r in mine])),
+            "reduction_vs_pick_place": float(np.mean([r["reduction_vs_pick_place"] for r in mine])),
+            "decision_ms": 1000 * sum(e.decide_seconds for e in eps) / sum(e.steps for e in eps),
+            "success_rate": float(np.mean([e.success for e in eps])),
+        })  # fmt: skip
+    return rows
 
 
 def mean_ci(values: np.ndarray, seed: int = 0, resamples: int = 2000) -> tuple[float, float, float]:
@@ -236,6 +324,8 @@ def summarise(episodes: list[Episode], methods: list[str]) -> list[dict[str, Any
                 "picks_mean": float(np.mean([e.picks for e in eps])),
                 "pushes_mean": float(np.mean([e.pushes for e in eps])),
                 "invalid_mean": float(np.mean([e.invalid for e in eps])),
+                "decision_ms": 1000 * sum(e.decide_seconds for e in eps)
+                / max(sum(e.steps for e in eps), 1),
                 "reduction_vs_pick_place": float(1 - mean / base[n]) if n in base else None,
             })  # fmt: skip
     return rows
@@ -355,6 +445,85 @@ def write_outputs(
     return paths
 
 
+def plot_budget_curve(
+    curve: list[dict[str, Any]], references: list[dict[str, Any]], path: Path
+) -> None:
+    """MCTS's average reduction against pick&place over CPU time per decision, one point per
+    budget, with the other methods (``references``: rows of :func:`summarise` over the same
+    scenes) as labelled points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    avg = [r for r in curve if r["n"] == "avg"]
+    ax.plot(
+        [r["decision_ms"] for r in avg],
+        [100 * r["reduction_vs_pick_place"] for r in avg],
+        marker="o",
+        label="mcts",
+    )
+    for r in avg:
+        ax.annotate(
+            str(r["budget"]),
+            (r["decision_ms"], 100 * r["reduction_vs_pick_place"]),
+            textcoords="offset points",
+            xytext=(4, -10),
+            fontsize="small",
+        )
+    methods = [m for m in dict.fromkeys(r["method"] for r in references) if m != BASELINE]
+    for i, method in enumerate(methods):
+        mine = [r for r in references if r["method"] == method]
+        reduction = np.mean([r["reduction_vs_pick_place"] for r in mine])
+        ms = np.mean([r["decision_ms"] for r in mine])
+        ax.plot([ms], [100 * reduction], marker=MARKERS[(i + 1) % len(MARKERS)],
+                linestyle="none", label=method)  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("CPU time per decision (ms, log scale)")
+    ax.set_ylabel("reduction vs pick&place, avg over n (%)")
+    ax.set_title("MCTS: quality against simulation budget (labels)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_budget_curve(
+    curve: list[dict[str, Any]], references: list[dict[str, Any]], settings: Settings
+) -> dict[str, Path]:
+    """Write ``budget_curve.csv`` and ``budget_curve.png``."""
+    out = Path(settings.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"curve_csv": out / "budget_curve.csv", "curve_png": out / "budget_curve.png"}
+    with open(paths["curve_csv"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(curve[0]))
+        writer.writeheader()
+        writer.writerows(curve)
+    plot_budget_curve(curve, references, paths["curve_png"])
+    return paths
+
+
+def print_budget_curve(curve: list[dict[str, Any]], console: Console) -> None:
+    """The curve on the terminal: per budget, the reduction at each count and on average,
+    and the CPU time per decision."""
+    counts = list(dict.fromkeys(r["n"] for r in curve))
+    table = Table(title="MCTS budget: reduction vs pick&place, CPU ms per decision")
+    table.add_column("budget", justify="right")
+    for n in counts:
+        table.add_column(f"n={n}", justify="right")
+    table.add_column("ms/decision", justify="right")
+    for budget in dict.fromkeys(r["budget"] for r in curve):
+        mine = {r["n"]: r for r in curve if r["budget"] == budget}
+        table.add_row(
+            str(budget),
+            *(f"{100 * mine[n]['reduction_vs_pick_place']:+.1f}%" for n in counts),
+            f"{mine['avg']['decision_ms']:.1f}",
+        )
+    console.print(table)
+
+
 def main(settings: Settings, progress: bool = True) -> dict[str, Path]:
     """Run, print, write."""
     console = Console()
@@ -362,5 +531,10 @@ def main(settings: Settings, progress: bool = True) -> dict[str, Path]:
     rows = summarise(episodes, settings.methods)
     print_table(rows, settings.methods, console)
     paths = write_outputs(episodes, rows, settings)
+    if settings.budgets:
+        curve = budget_curve(run_budgets(settings, progress))
+        print_budget_curve(curve, console)
+        within = [e for e in episodes if e.scene < settings.budget_scenes]
+        paths |= write_budget_curve(curve, summarise(within, settings.methods), settings)
     console.print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return paths

@@ -214,7 +214,9 @@ class MCTSPolicy(PlannerPolicy):
         config: ConfigLike = None,
         exploration: float = 1.0,
         fpu_reduction: float = 0.25,
+        rollout: int = 0,
     ) -> None:
+        self.rollout = rollout
         self.simulations = _simulations(simulations)
         self.exploration = _constant("exploration", exploration)
         self.fpu_reduction = _constant("fpu_reduction", fpu_reduction)
@@ -225,6 +227,7 @@ class MCTSPolicy(PlannerPolicy):
             simulations=self.simulations,
             exploration=self.exploration,
             fpu_reduction=self.fpu_reduction,
+            rollout=self.rollout,
         )
 
     def __repr__(self) -> str:

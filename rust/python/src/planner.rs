@@ -35,7 +35,7 @@ impl PyPlanner {
     #[new]
     #[pyo3(signature = (
         config, kind, seed=0, depth=2, beam=4, simulations=None, exploration=None,
-        fpu_reduction=None
+        fpu_reduction=None, rollout=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -47,6 +47,7 @@ impl PyPlanner {
         simulations: Option<i64>,
         exploration: Option<f64>,
         fpu_reduction: Option<f64>,
+        rollout: Option<usize>,
     ) -> PyResult<PyPlanner> {
         let kind = match kind {
             "greedy" => PlannerKind::Greedy,
@@ -70,6 +71,7 @@ impl PyPlanner {
                     simulations,
                     exploration: exploration.unwrap_or(defaults.exploration),
                     fpu_reduction: fpu_reduction.unwrap_or(defaults.fpu_reduction),
+                    rollout: rollout.unwrap_or(defaults.rollout),
                 })
             }
             other => {

@@ -18,6 +18,7 @@
 //! shuffled order). Ties in selection go to a per-node order shuffled by the decision's
 //! generator, so the search is a pure function of (seed, observation).
 
+use super::greedy::score;
 use super::Planner;
 use crate::task::{ActionKind, Status, Task, TaskState};
 use rand::seq::SliceRandom;
@@ -44,6 +45,9 @@ pub struct MctsParams {
     /// First-play urgency: an unvisited child is valued as its parent's best minus this
     /// (normalised; finite, >= 0). Larger values search deeper before wider.
     pub fpu_reduction: f64,
+    /// Steps of the paper's greedy planner run from each new node before finishing by
+    /// pick&place, to value it (0: pick&place alone).
+    pub rollout: usize,
 }
 
 impl Default for MctsParams {
@@ -52,6 +56,7 @@ impl Default for MctsParams {
             simulations: 100,
             exploration: 1.0,
             fpu_reduction: 0.25,
+            rollout: 0,
         }
     }
 }
@@ -171,39 +176,28 @@ impl Search<'_> {
     /// its valid actions, priors and estimate of the time left.
     fn open(&mut self, spent: f64) -> (usize, f64) {
         let task = &mut self.planner.task;
-        let n = task.scene().len();
-        let slots = task.slots();
-        let mut actions = Vec::with_capacity(2 * n);
-        let mut finish = 0.0;
-        for i in 0..n {
-            if task.is_sorted(i) {
-                continue;
-            }
-            let pick = task.plan(pick(i));
-            let push = task.plan(push(i));
-            if let Ok(p) = &pick {
-                actions.push(i);
-                finish += p.duration();
-            } else {
-                // No pick now: it may be once the goal clears. The worst pick stands in,
-                // and an object no action moves at all is as good as failed.
-                finish += task.model().timing.pick_time_bound();
-                if push.is_err() {
-                    finish += task.failure_penalty_per_object();
-                }
-            }
-            if push.is_ok() {
-                actions.push(slots + i);
-            }
-        }
+        let mut actions: Vec<usize> = (0..task.n_actions())
+            .filter(|&a| {
+                let a = task.decode(a as i64).expect("in range");
+                task.plan(a).is_ok()
+            })
+            .collect();
         actions.shuffle(&mut self.rng);
         let mut priors = vec![0.0; actions.len()];
         let value = self.evaluator.evaluate(task, &actions, &mut priors);
-        let estimate = value.filter(|v| v.is_finite()).unwrap_or(finish);
         normalise(&mut priors);
+        let state = task.get_state();
+        let estimate = match value.filter(|v| v.is_finite()) {
+            Some(v) => v,
+            None => {
+                let finish = pick_finish(task);
+                let rolled = self.rollout();
+                finish.min(rolled)
+            }
+        };
         let k = actions.len();
         self.nodes.push(Node {
-            state: Some(task.get_state()),
+            state: Some(state),
             spent,
             actions,
             priors,
@@ -213,6 +207,30 @@ impl Search<'_> {
             closed: k == 0,
         });
         (self.nodes.len() - 1, estimate)
+    }
+
+    /// Seconds to finish from the task's state by the paper's greedy for up to
+    /// `rollout` steps, then by pick&place; leaves the task wherever the rollout ended.
+    fn rollout(&mut self) -> f64 {
+        let mut cost = 0.0;
+        for _ in 0..self.params.rollout {
+            let Some(a) = self
+                .planner
+                .best(&[ActionKind::Pick, ActionKind::Push], |t, o| -score(t, o))
+            else {
+                break;
+            };
+            let r = self
+                .planner
+                .task
+                .step(a as i64)
+                .expect("a valid action of a running state steps");
+            cost += r.outcome.duration + r.penalty;
+            if r.status != Status::Running {
+                return cost;
+            }
+        }
+        cost + pick_finish(&mut self.planner.task)
     }
 
     /// The normalised value of a plan costing `cost`.
@@ -321,6 +339,29 @@ impl Search<'_> {
         self.nodes[node].children[k] = Some(child);
         (child, cost)
     }
+}
+
+/// Seconds to finish the task by pick&place from its state: each unsorted object's planned
+/// pick (an executable plan, so an upper bound). An object that cannot be picked now (its
+/// goal crowded, say) costs the bound on any pick, and one no action moves at all is as good
+/// as failed and also costs its failure penalty.
+fn pick_finish(task: &mut Task) -> f64 {
+    let mut finish = 0.0;
+    for i in 0..task.scene().len() {
+        if task.is_sorted(i) {
+            continue;
+        }
+        match task.plan(pick(i)) {
+            Ok(p) => finish += p.duration(),
+            Err(_) => {
+                finish += task.model().timing.pick_time_bound();
+                if task.plan(push(i)).is_err() {
+                    finish += task.failure_penalty_per_object();
+                }
+            }
+        }
+    }
+    finish
 }
 
 fn pick(object: usize) -> crate::task::Action {
