@@ -65,6 +65,41 @@ def test_shipped_settings_files_are_valid() -> None:
     assert Settings.from_toml(root / "default.toml") == Settings()
     paper = Settings.from_toml(root / "paper_scale.toml")
     assert paper.scenes == 100 and paper.methods == Settings().methods
+    mcts = Settings.from_toml(root / "mcts.toml")
+    assert mcts.scenes == 100 and "mcts" in mcts.methods and mcts.budgets
+    assert "mcts" not in Settings().methods, "the default experiment stays fast"
+
+
+@pytest.mark.parametrize("text, key", [("mcts_simulations = 0", "mcts_simulations"),
+                                       ("budgets = [10, -1]", "budgets"),
+                                       ("budgets = 10", "budgets"),
+                                       ("budget_scenes = 0", "budget_scenes")])  # fmt: skip
+def test_bad_mcts_settings_fail_naming_the_key(tmp_path: Path, text: str, key: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ValueError, match=key):
+        Settings.from_toml(path)
+
+
+def test_budget_curve_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "curve"
+    code = main([
+        "experiment", "--scenes", "2", "--n-min", "3", "--n-max", "4", "--methods",
+        "pick_place", "mcts", "--budgets", "5", "20", "--workers", "1", "--out", str(out),
+        "--no-progress",
+    ])  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((out / "budget_curve.csv").read_text().splitlines()))
+    assert [(r["budget"], r["n"]) for r in rows] == [
+        (b, n) for b in ("5", "20") for n in ("3", "4", "avg")
+    ]
+    for r in rows:
+        assert float(r["decision_ms"]) > 0 and float(r["success_rate"]) == 1.0
+        assert 0 < float(r["reduction_vs_pick_place"]) < 1
+    # The budget of the main run's mcts (100) is not the curve's: its episodes are its own.
+    episodes = list(csv.DictReader((out / "episodes.csv").read_text().splitlines()))
+    assert {e["method"] for e in episodes} == {"pick_place", "mcts"}
+    assert (out / "budget_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_evaluate_runs_a_policy_on_the_experiment_scenes() -> None:

@@ -175,16 +175,16 @@ class LookaheadPolicy(PlannerPolicy):
 
 #: Most MCTS simulations per decision (the core's bound: about a minute at n = 10).
 MAX_SIMULATIONS = 100_000
+#: Longest greedy rollout from an MCTS leaf (the core's bound).
+MAX_ROLLOUT = 64
 
 
-def _simulations(value: Any) -> int:
-    """``value`` as a simulation budget, or ``ValueError`` naming it."""
+def _integer(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an integer in ``[low, high]``, or ``ValueError`` naming it."""
     ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
-    if ok and 1 <= int(value) <= MAX_SIMULATIONS:
+    if ok and low <= int(value) <= high:
         return int(value)
-    raise ValueError(
-        f"simulations = {value!r} is out of range: need an integer in [1, {MAX_SIMULATIONS}]"
-    )
+    raise ValueError(f"{name} = {value!r} is out of range: need an integer in [{low}, {high}]")
 
 
 def _constant(name: str, value: Any) -> float:
@@ -201,7 +201,9 @@ class MCTSPolicy(PlannerPolicy):
     finishing by pick&place from the leaf (failures pay ``task.failure_penalty``). Subtrees
     searched to the end close, so small tables are searched exhaustively. ``exploration`` is
     PUCT's constant on normalised values and ``fpu_reduction`` how much worse than its
-    parent's best an unvisited child counts (larger: deeper before wider)."""
+    parent's best an unvisited child counts (larger: deeper before wider). ``rollout`` runs
+    the paper's greedy planner that many steps from each new node before the pick&place
+    estimate (slower, and no better in the experiment: see the README)."""
 
     kind = "mcts"
 
@@ -216,8 +218,8 @@ class MCTSPolicy(PlannerPolicy):
         fpu_reduction: float = 0.25,
         rollout: int = 0,
     ) -> None:
-        self.rollout = rollout
-        self.simulations = _simulations(simulations)
+        self.simulations = _integer("simulations", simulations, 1, MAX_SIMULATIONS)
+        self.rollout = _integer("rollout", rollout, 0, MAX_ROLLOUT)
         self.exploration = _constant("exploration", exploration)
         self.fpu_reduction = _constant("fpu_reduction", fpu_reduction)
         super().__init__(

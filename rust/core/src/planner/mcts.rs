@@ -27,6 +27,9 @@ use rand_chacha::ChaCha8Rng;
 /// Most simulations per decision: about a minute of search at n = 10.
 pub const MAX_SIMULATIONS: usize = 100_000;
 
+/// Longest greedy rollout from a leaf (steps): more than any episode of greedy needs.
+pub const MAX_ROLLOUT: usize = 64;
+
 /// Normalised value below which a plan counts no worse (failures, say), so one disaster does
 /// not squash the spread of the others.
 const VALUE_FLOOR: f64 = -1.0;
@@ -46,7 +49,7 @@ pub struct MctsParams {
     /// (normalised; finite, >= 0). Larger values search deeper before wider.
     pub fpu_reduction: f64,
     /// Steps of the paper's greedy planner run from each new node before finishing by
-    /// pick&place, to value it (0: pick&place alone).
+    /// pick&place, to value it (0: pick&place alone; at most [`MAX_ROLLOUT`]).
     pub rollout: usize,
 }
 

@@ -11,7 +11,7 @@ mod lookahead;
 mod mcts;
 
 pub use lookahead::{MAX_BEAM, MAX_DEPTH};
-pub use mcts::{Evaluator, MctsParams, Uniform, MAX_SIMULATIONS};
+pub use mcts::{Evaluator, MctsParams, Uniform, MAX_ROLLOUT, MAX_SIMULATIONS};
 
 use crate::task::{Action, ActionKind, Model, Task};
 use greedy::score;
@@ -80,6 +80,12 @@ pub enum PlannerError {
         /// The value given.
         value: usize,
     },
+    /// The MCTS rollout is longer than [`MAX_ROLLOUT`].
+    #[error("mcts rollout = {value} is out of range: in [0, {max}]", max = MAX_ROLLOUT)]
+    Rollout {
+        /// The value given.
+        value: usize,
+    },
     /// An MCTS constant is negative or not finite.
     #[error("mcts {name} = {value} is out of range: a finite number >= 0")]
     MctsConstant {
@@ -134,6 +140,9 @@ impl Planner {
                     return Err(PlannerError::Simulations {
                         value: p.simulations,
                     });
+                }
+                if p.rollout > MAX_ROLLOUT {
+                    return Err(PlannerError::Rollout { value: p.rollout });
                 }
                 for (name, value) in [
                     ("exploration", p.exploration),
