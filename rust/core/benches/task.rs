@@ -2,7 +2,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use forearm_push_core::config::Config;
-use forearm_push_core::planner::{Planner, PlannerKind};
+use forearm_push_core::planner::{MctsParams, Planner, PlannerKind};
 use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::Ur5;
 use forearm_push_core::task::{Model, Task};
@@ -72,6 +72,8 @@ fn decisions(c: &mut Criterion) {
                 "lookahead_d2_b3",
                 PlannerKind::Lookahead { depth: 2, beam: 3 },
             ),
+            // The default budget (100 simulations).
+            ("mcts", PlannerKind::Mcts(MctsParams::default())),
         ] {
             let mut planner = Planner::new(model(n), kind, 0).unwrap();
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {

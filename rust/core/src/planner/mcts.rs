@@ -397,3 +397,178 @@ fn normalise(priors: &mut [f64]) {
         priors.fill(1.0 / k);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::planner::{PlannerError, PlannerKind};
+    use crate::robot::timing::Timing;
+    use crate::robot::Ur5;
+    use crate::task::Model;
+    use rayon::prelude::*;
+    use std::sync::Arc;
+
+    fn model(n: usize) -> Arc<Model> {
+        let mut config = Config::default();
+        config.scene.n_objects = [n, n];
+        let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
+        Arc::new(Model { config, timing })
+    }
+
+    fn mcts(simulations: usize) -> PlannerKind {
+        PlannerKind::Mcts(MctsParams {
+            simulations,
+            ..MctsParams::default()
+        })
+    }
+
+    /// A task reset with `seed` and its observation.
+    fn table(model: &Arc<Model>, seed: u64) -> (Task, Vec<f32>) {
+        let mut task = Task::new(model.clone());
+        task.reset(Some(seed)).unwrap();
+        let mut obs = vec![0.0; task.obs_len()];
+        task.write_obs(&mut obs);
+        (task, obs)
+    }
+
+    #[test]
+    fn decisions_are_valid_pure_and_seeded() {
+        let m = model(6);
+        let mut planner = Planner::new(m.clone(), mcts(40), 3).unwrap();
+        for seed in 0..4 {
+            let (mut task, obs) = table(&m, seed);
+            let before = task.get_state().to_bytes();
+            let a = planner.decide(&obs).unwrap().unwrap();
+            assert!(task.action_masks()[a], "seed {seed}: masked action {a}");
+            assert_eq!(task.get_state().to_bytes(), before);
+            // A fresh planner of the same seed, and this one after other decisions, agree.
+            let mut fresh = Planner::new(m.clone(), mcts(40), 3).unwrap();
+            assert_eq!(fresh.decide(&obs).unwrap(), Some(a));
+            assert_eq!(planner.decide(&obs).unwrap(), Some(a));
+        }
+    }
+
+    #[test]
+    fn parallel_decisions_match_sequential_ones() {
+        let m = model(8);
+        let observations: Vec<Vec<f32>> = (0..6).map(|s| table(&m, s).1).collect();
+        let mut one = Planner::new(m.clone(), mcts(25), 1).unwrap();
+        let sequential: Vec<_> = observations
+            .iter()
+            .map(|o| one.decide(o).unwrap())
+            .collect();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let parallel: Vec<_> = pool.install(|| {
+            observations
+                .par_iter()
+                .map(|o| {
+                    let mut p = Planner::new(m.clone(), mcts(25), 1).unwrap();
+                    p.decide(o).unwrap()
+                })
+                .collect()
+        });
+        assert_eq!(parallel, sequential);
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let m = model(3);
+        let with = |f: &dyn Fn(&mut MctsParams)| {
+            let mut p = MctsParams::default();
+            f(&mut p);
+            Planner::new(m.clone(), PlannerKind::Mcts(p), 0).err()
+        };
+        for value in [0, MAX_SIMULATIONS + 1] {
+            let e = with(&|p| p.simulations = value).unwrap();
+            assert_eq!(e, PlannerError::Simulations { value });
+            assert!(e.to_string().contains(&format!("simulations = {value}")));
+        }
+        let e = with(&|p| p.exploration = f64::NAN).unwrap();
+        assert!(e.to_string().contains("exploration = NaN"), "{e}");
+        let e = with(&|p| p.fpu_reduction = -1.0).unwrap();
+        assert!(e.to_string().contains("fpu_reduction = -1"), "{e}");
+        let e = with(&|p| p.rollout = MAX_ROLLOUT + 1).unwrap();
+        assert_eq!(e, PlannerError::Rollout { value: 65 });
+        assert!(with(&|p| p.simulations = MAX_SIMULATIONS).is_none());
+    }
+
+    /// Values a state 0 s from done once object 0 is sorted, and 1000 s otherwise; counts
+    /// its calls; gives a prior of all zeros (uniform) or NaN.
+    struct WantsObjectZero {
+        calls: usize,
+        nan_priors: bool,
+    }
+
+    impl Evaluator for WantsObjectZero {
+        fn evaluate(&mut self, task: &Task, _: &[usize], priors: &mut [f64]) -> Option<f64> {
+            self.calls += 1;
+            priors.fill(if self.nan_priors { f64::NAN } else { 0.0 });
+            Some(if task.is_sorted(0) { 0.0 } else { 1000.0 })
+        }
+    }
+
+    #[test]
+    fn the_evaluator_guides_the_search() {
+        let m = model(5);
+        for (seed, nan_priors) in [(0, false), (1, true), (2, false)] {
+            let (mut task, obs) = table(&m, seed);
+            let evaluator = WantsObjectZero {
+                calls: 0,
+                nan_priors,
+            };
+            let mut planner =
+                Planner::with_evaluator(m.clone(), mcts(30), 0, Box::new(evaluator)).unwrap();
+            let a = planner.decide(&obs).unwrap().unwrap();
+            task.step(a as i64).unwrap();
+            assert!(
+                task.is_sorted(0),
+                "seed {seed}: action {a} leaves object 0 unsorted"
+            );
+        }
+    }
+
+    #[test]
+    fn each_simulation_evaluates_at_most_one_node() {
+        struct Count(Arc<std::sync::atomic::AtomicUsize>);
+        impl Evaluator for Count {
+            fn evaluate(&mut self, _: &Task, _: &[usize], priors: &mut [f64]) -> Option<f64> {
+                self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                priors.fill(1.0);
+                None
+            }
+        }
+        let m = model(7);
+        let (_, obs) = table(&m, 4);
+        let calls = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let evaluator = Box::new(Count(calls.clone()));
+        let mut planner = Planner::with_evaluator(m, mcts(50), 0, evaluator).unwrap();
+        planner.decide(&obs).unwrap().unwrap();
+        let calls = calls.load(std::sync::atomic::Ordering::Relaxed);
+        // The root, then one node per simulation that did not end the episode.
+        assert!((10..=51).contains(&calls), "{calls} evaluations");
+    }
+
+    #[test]
+    fn a_table_one_action_finishes_is_finished_with_it() {
+        // Three red objects in a row behind the red goal: one sweep sorts them all (the
+        // case of the Python test of greedy); the search must find it.
+        let m = model(3);
+        let mut task = Task::new(m.clone());
+        let scene = crate::scene::Scene {
+            positions: vec![[-0.52, -0.07], [-0.52, 0.0], [-0.52, 0.07]],
+            colors: vec![crate::scene::Color::Red; 3],
+            goals: [[-0.30, 0.0], [-0.45, -0.35]],
+        };
+        task.reset_to(scene, Some(0)).unwrap();
+        let mut obs = vec![0.0; task.obs_len()];
+        task.write_obs(&mut obs);
+        let mut planner = Planner::new(m, mcts(60), 0).unwrap();
+        let a = planner.decide(&obs).unwrap().unwrap();
+        let r = task.step(a as i64).unwrap();
+        assert_eq!(r.status, Status::Success, "action {a} did not finish");
+    }
+}
