@@ -108,6 +108,7 @@ class Planner:
         simulations: int | None = None,
         exploration: float | None = None,
         fpu_reduction: float | None = None,
+        rollout: int | None = None,
     ) -> None: ...
     @property
     def obs_len(self) -> int: ...

@@ -214,7 +214,7 @@ class MCTSPolicy(PlannerPolicy):
         seed: int = 0,
         *,
         config: ConfigLike = None,
-        exploration: float = 1.0,
+        exploration: float = 4.0,
         fpu_reduction: float = 0.25,
         rollout: int = 0,
     ) -> None:

@@ -57,7 +57,7 @@ impl Default for MctsParams {
     fn default() -> MctsParams {
         MctsParams {
             simulations: 100,
-            exploration: 1.0,
+            exploration: 4.0,
             fpu_reduction: 0.25,
             rollout: 0,
         }
