@@ -138,3 +138,49 @@ def test_mcts_pickles_and_is_made_by_name() -> None:
 def test_mcts_rollouts_take_valid_actions() -> None:
     _, info = episode(MCTSPolicy(simulations=10, rollout=3), 5, 0)
     assert info["is_success"]
+
+
+def wants_object_zero(obs: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
+    """A stand-in for a learned model: done once object 0 (slot 0, red or blue) is in its
+    goal, far from done otherwise; a prior on the actions of object 0."""
+    slots = (len(obs) - 6) // 4
+    goal = obs[4 * slots + 3 * int(obs[3] > 0.5) :][:3]
+    done = np.hypot(*(obs[:2] - goal[:2])) <= goal[2]
+    return np.where(valid % slots == 0, 5.0, 1.0), 0.0 if done else 1000.0
+
+
+def test_a_python_evaluator_guides_the_search() -> None:
+    env = gym.make(ID, n_objects=[5, 5])
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        policy = MCTSPolicy(env, simulations=30, evaluator=wants_object_zero)
+        action = int(policy.predict(obs)[0])
+        env.step(action)
+        table = env.unwrapped
+        offset = table.positions[0] - table.goals[table.colors[0]]
+        assert np.hypot(*offset) <= table.goal_radius, f"seed {seed}: {action} leaves 0 unsorted"
+    # Batched, the searches take turns in the callback and decide as one by one.
+    batch = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    policy = MCTSPolicy(simulations=20, evaluator=wants_object_zero)
+    assert policy.predict(batch)[0].tolist() == [int(policy.predict(o)[0]) for o in batch]
+
+
+def test_evaluator_errors_surface() -> None:
+    obs, _ = gym.make(ID).reset(seed=0)
+
+    def broken(obs: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, None]:
+        raise KeyError("model missing")
+
+    with pytest.raises(KeyError, match="model missing"):
+        MCTSPolicy(simulations=10, evaluator=broken).predict(obs)
+    with pytest.raises(KeyError, match="model missing"):
+        MCTSPolicy(simulations=10, evaluator=broken).predict(np.stack([obs, obs]))
+    with pytest.raises(ValueError, match="priors for"):
+        MCTSPolicy(simulations=10, evaluator=lambda o, v: ([1.0], None)).predict(obs)
+    with pytest.raises(ValueError, match=r"must return \(priors, value\)"):
+        MCTSPolicy(simulations=10, evaluator=lambda o, v: 3.0).predict(obs)
+    with pytest.raises(TypeError, match="callable"):
+        MCTSPolicy(evaluator=3)  # type: ignore[arg-type]
+    # The planner is fine afterwards.
+    policy = MCTSPolicy(simulations=10, evaluator=lambda o, v: (np.ones(len(v)), None))
+    assert int(policy.predict(obs)[0]) == int(MCTSPolicy(simulations=10).predict(obs)[0])

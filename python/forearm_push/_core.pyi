@@ -1,6 +1,6 @@
 """Type stub of the Rust extension ``forearm_push._core``."""
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from os import PathLike
 from typing import Any
 
@@ -109,6 +109,8 @@ class Planner:
         exploration: float | None = None,
         fpu_reduction: float | None = None,
         rollout: int | None = None,
+        evaluator: Callable[[NDArray[np.float32], NDArray[np.int64]], tuple[Any, float | None]]
+        | None = None,
     ) -> None: ...
     @property
     def obs_len(self) -> int: ...

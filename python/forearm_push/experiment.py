@@ -263,9 +263,9 @@ def run_budgets(settings: Settings, progress: bool = True) -> dict[int, list[Epi
 
 
 def budget_curve(by_budget: dict[int, list[Episode]]) -> list[dict[str, Any]]:
-    """Per budget and object count (and ``n = "avg"`` over counts): MCTS's mean completion
-    time, its reduction against pick&place on the same scenes, and its CPU time per
-    decision (ms)."""
+    """Per budget and object count (and ``n = "avg"``, the mean over counts): MCTS's mean
+    completion time, its reduction against pick&place on the same scenes, and its CPU time
+    per decision (ms)."""
     base = by_budget[0]
     counts = sorted({e.n for e in base})
     base_mean = {n: np.mean([e.time for e in base if e.n == n]) for n in counts}
@@ -288,7 +288,7 @@ def budget_curve(by_budget: dict[int, list[Episode]]) -> list[dict[str, Any]]:
             "budget": budget, "n": "avg", "scenes": len(eps),
             "time_mean": float(np.mean([r["time_mean"] for r in mine])),
             "reduction_vs_pick_place": float(np.mean([r["reduction_vs_pick_place"] for r in mine])),
-            "decision_ms": 1000 * sum(e.decide_seconds for e in eps) / sum(e.steps for e in eps),
+            "decision_ms": float(np.mean([r["decision_ms"] for r in mine])),
             "success_rate": float(np.mean([e.success for e in eps])),
         })  # fmt: skip
     return rows
@@ -448,9 +448,9 @@ def write_outputs(
 def plot_budget_curve(
     curve: list[dict[str, Any]], references: list[dict[str, Any]], path: Path
 ) -> None:
-    """MCTS's average reduction against pick&place over CPU time per decision, one point per
-    budget, with the other methods (``references``: rows of :func:`summarise` over the same
-    scenes) as labelled points."""
+    """MCTS's average reduction against pick&place over CPU time per decision (both averaged
+    over counts), one point per budget, with the other methods (``references``: rows of
+    :func:`summarise` over the same scenes) as labelled points."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -472,7 +472,9 @@ def plot_budget_curve(
             xytext=(4, -10),
             fontsize="small",
         )
-    methods = [m for m in dict.fromkeys(r["method"] for r in references) if m != BASELINE]
+    # The main run's MCTS is one of the curve's points already.
+    methods = [m for m in dict.fromkeys(r["method"] for r in references)
+               if m not in (BASELINE, "mcts")]  # fmt: skip
     for i, method in enumerate(methods):
         mine = [r for r in references if r["method"] == method]
         reduction = np.mean([r["reduction_vs_pick_place"] for r in mine])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -64,7 +64,7 @@ class PlannerPolicy:
         seed: int = 0,
         *,
         config: ConfigLike = None,
-        **planner_args: float,
+        **planner_args: Any,
     ) -> None:
         self.config = planning_config(env, config, type(self).__name__)
         self.seed = seed
@@ -195,6 +195,11 @@ def _constant(name: str, value: Any) -> float:
     raise ValueError(f"{name} = {value!r} is out of range: need a finite number >= 0")
 
 
+#: An MCTS guide: (observation, valid actions) -> (a prior weight per valid action, the
+#: seconds left or None).
+Evaluator = Callable[[NDArray[np.float32], NDArray[np.int64]], tuple[Any, float | None]]
+
+
 class MCTSPolicy(PlannerPolicy):
     """Monte Carlo tree search (PUCT) over the valid picks and pushes, ``simulations`` node
     expansions per decision, minimising the completion time: the time spent plus the cost of
@@ -203,7 +208,15 @@ class MCTSPolicy(PlannerPolicy):
     PUCT's constant on normalised values and ``fpu_reduction`` how much worse than its
     parent's best an unvisited child counts (larger: deeper before wider). ``rollout`` runs
     the paper's greedy planner that many steps from each new node before the pick&place
-    estimate (slower, and no better in the experiment: see the README)."""
+    estimate (slower, and no better in the experiment: see the README).
+
+    ``evaluator(obs, valid) -> (priors, value)``, a learned model say, guides the search
+    instead of the uniform prior and the pick&place estimate: it gets each new node's state
+    observation (float32) and its valid actions (int64), and returns one non-negative weight
+    per valid action and the seconds it estimates finishing takes (or ``None`` for the
+    pick&place estimate). It must be deterministic for decisions to stay so; it is called
+    with the GIL held, so a batch's searches take turns in it, and what it raises, predict
+    raises."""
 
     kind = "mcts"
 
@@ -217,7 +230,10 @@ class MCTSPolicy(PlannerPolicy):
         exploration: float = 4.0,
         fpu_reduction: float = 0.25,
         rollout: int = 0,
+        evaluator: Evaluator | None = None,
     ) -> None:
+        if evaluator is not None and not callable(evaluator):
+            raise TypeError(f"evaluator must be callable, not {type(evaluator).__name__}")
         self.simulations = _integer("simulations", simulations, 1, MAX_SIMULATIONS)
         self.rollout = _integer("rollout", rollout, 0, MAX_ROLLOUT)
         self.exploration = _constant("exploration", exploration)
@@ -230,6 +246,7 @@ class MCTSPolicy(PlannerPolicy):
             exploration=self.exploration,
             fpu_reduction=self.fpu_reduction,
             rollout=self.rollout,
+            evaluator=evaluator,
         )
 
     def __repr__(self) -> str:

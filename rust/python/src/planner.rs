@@ -4,21 +4,105 @@ use crate::config::PyConfig;
 use crate::env::model;
 use crate::errors::guard;
 use forearm_push_core::planner::{
-    MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_SIMULATIONS,
+    Evaluator, MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_SIMULATIONS,
 };
+use forearm_push_core::task::Task;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// The first error a Python evaluator raised during a decision, to raise once it returns.
+type Stash = Arc<Mutex<Option<PyErr>>>;
+
+/// MCTS's priors and leaf values from a Python callable `evaluator(obs, valid) -> (priors,
+/// value)`: `obs` the node's state observation (float32), `valid` its valid actions
+/// (int64), `priors` one weight per valid action and `value` the seconds left, or None for
+/// the pick&place estimate. Called with the GIL, so a batch's workers take turns.
+struct PyEvaluator {
+    callback: Py<PyAny>,
+    error: Stash,
+    obs: Vec<f32>,
+}
+
+impl PyEvaluator {
+    fn call(&mut self, task: &Task, valid: &[usize], priors: &mut [f64]) -> PyResult<Option<f64>> {
+        self.obs.resize(task.obs_len(), 0.0);
+        task.write_obs(&mut self.obs);
+        Python::attach(|py| {
+            let obs = PyArray1::from_slice(py, &self.obs);
+            let actions: Vec<i64> = valid.iter().map(|&a| a as i64).collect();
+            let out = self
+                .callback
+                .call1(py, (obs, PyArray1::from_vec(py, actions)))?;
+            let (weights, value): (Bound<'_, PyAny>, Option<f64>) =
+                out.extract(py).map_err(|_| {
+                    PyValueError::new_err(
+                        "the MCTS evaluator must return (priors, value): one weight per valid \
+                     action, and seconds left or None",
+                    )
+                })?;
+            let weights: Vec<f64> =
+                numpy::PyArrayLike1::<f64, numpy::AllowTypeChange>::extract(weights.as_borrowed())
+                    .map(|a| a.as_array().to_vec())
+                    .map_err(|_| {
+                        PyValueError::new_err("the MCTS evaluator's priors are not numbers")
+                    })?;
+            if weights.len() != valid.len() {
+                return Err(PyValueError::new_err(format!(
+                    "the MCTS evaluator returned {} priors for {} valid actions",
+                    weights.len(),
+                    valid.len()
+                )));
+            }
+            priors.copy_from_slice(&weights);
+            Ok(value)
+        })
+    }
+}
+
+impl Evaluator for PyEvaluator {
+    fn evaluate(&mut self, task: &Task, valid: &[usize], priors: &mut [f64]) -> Option<f64> {
+        let failed = self
+            .error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_some();
+        if !failed {
+            match self.call(task, valid, priors) {
+                Ok(value) => return value,
+                Err(e) => *self.error.lock().unwrap_or_else(|e| e.into_inner()) = Some(e),
+            }
+        }
+        // After an error the decision is thrown away: finish it cheaply.
+        priors.fill(1.0);
+        None
+    }
+}
 
 /// A planner: "greedy", "time_aware_greedy", "pick_place" (random order),
 /// "pick_place_greedy", "random", "lookahead" (with depth and beam) or "mcts" (with
-/// simulations, exploration and fpu_reduction).
+/// simulations, exploration, fpu_reduction, rollout and an optional Python evaluator).
 #[pyclass(name = "Planner", module = "forearm_push._core")]
 pub struct PyPlanner {
     /// One planner per worker thread; decisions are pure functions of (seed, observation), and
     /// each loads its observation afresh, so a panic leaves no state behind to poison.
     workers: Vec<Planner>,
+    /// Per worker, the error its Python evaluator raised in the current call.
+    errors: Vec<Stash>,
+}
+
+impl PyPlanner {
+    /// The first evaluator error of the last call (clearing every stash), if any.
+    fn take_error(&self) -> PyResult<()> {
+        let mut first = None;
+        for stash in &self.errors {
+            let e = stash.lock().unwrap_or_else(|e| e.into_inner()).take();
+            first = first.or(e);
+        }
+        first.map_or(Ok(()), Err)
+    }
 }
 
 fn to_py(e: PlannerError) -> PyErr {
@@ -35,7 +119,7 @@ impl PyPlanner {
     #[new]
     #[pyo3(signature = (
         config, kind, seed=0, depth=2, beam=4, simulations=None, exploration=None,
-        fpu_reduction=None, rollout=None
+        fpu_reduction=None, rollout=None, evaluator=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -48,6 +132,7 @@ impl PyPlanner {
         exploration: Option<f64>,
         fpu_reduction: Option<f64>,
         rollout: Option<usize>,
+        evaluator: Option<Py<PyAny>>,
     ) -> PyResult<PyPlanner> {
         let kind = match kind {
             "greedy" => PlannerKind::Greedy,
@@ -81,13 +166,34 @@ impl PyPlanner {
                 )))
             }
         };
+        if evaluator.is_some() && !matches!(kind, PlannerKind::Mcts(_)) {
+            return Err(PyValueError::new_err(format!(
+                "only the mcts planner takes an evaluator, not {kind:?}"
+            )));
+        }
+        let py = config.py();
         guard(|| {
             let m = model(&config)?;
             let threads = rayon::current_num_threads().max(1);
-            let workers = (0..threads)
-                .map(|_| Planner::new(m.clone(), kind, seed).map_err(to_py))
+            let errors: Vec<Stash> = (0..threads).map(|_| Stash::default()).collect();
+            let workers = errors
+                .iter()
+                .map(|error| {
+                    let planner = match &evaluator {
+                        None => Planner::new(m.clone(), kind, seed),
+                        Some(callback) => {
+                            let e = PyEvaluator {
+                                callback: callback.clone_ref(py),
+                                error: error.clone(),
+                                obs: Vec::new(),
+                            };
+                            Planner::with_evaluator(m.clone(), kind, seed, Box::new(e))
+                        }
+                    };
+                    planner.map_err(to_py)
+                })
                 .collect::<PyResult<Vec<_>>>()?;
-            Ok(PyPlanner { workers })
+            Ok(PyPlanner { workers, errors })
         })
     }
 
@@ -101,11 +207,13 @@ impl PyPlanner {
     fn decide(&mut self, py: Python<'_>, obs: PyReadonlyArray1<'_, f32>) -> PyResult<i64> {
         let obs = obs.as_slice()?.to_vec();
         let planner = &mut self.workers[0];
-        guard(|| {
+        let action = guard(|| {
             py.detach(|| planner.decide(&obs))
                 .map(or_zero)
                 .map_err(to_py)
-        })
+        });
+        self.take_error()?;
+        action
     }
 
     /// The actions for a batch of observations (B, obs_len), decided in parallel.
@@ -118,7 +226,7 @@ impl PyPlanner {
         let rows: Vec<Vec<f32>> = arr.rows().into_iter().map(|r| r.to_vec()).collect();
         let workers = &mut self.workers;
         let chunk = rows.len().div_ceil(workers.len()).max(1);
-        let out: Result<Vec<Vec<i64>>, PlannerError> = guard(|| {
+        let out: PyResult<Result<Vec<Vec<i64>>, PlannerError>> = guard(|| {
             Ok(py.detach(|| {
                 workers
                     .par_iter_mut()
@@ -130,8 +238,9 @@ impl PyPlanner {
                     })
                     .collect()
             }))
-        })?;
-        let flat: Vec<i64> = out.map_err(to_py)?.into_iter().flatten().collect();
+        });
+        self.take_error()?;
+        let flat: Vec<i64> = out?.map_err(to_py)?.into_iter().flatten().collect();
         Ok(PyArray1::from_vec(py, flat))
     }
 }
