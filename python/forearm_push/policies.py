@@ -173,7 +173,7 @@ class LookaheadPolicy(PlannerPolicy):
         super().__init__(env, seed, config=config, depth=depth, beam=beam)
 
 
-#: Most MCTS simulations per decision (the core's bound: about a minute at n = 10).
+#: Most MCTS simulations per decision (the core's bound: minutes of search at n = 10).
 MAX_SIMULATIONS = 100_000
 #: Longest greedy rollout from an MCTS leaf (the core's bound).
 MAX_ROLLOUT = 64
@@ -204,11 +204,11 @@ class MCTSPolicy(PlannerPolicy):
     """Monte Carlo tree search (PUCT) over the valid picks and pushes, ``simulations`` node
     expansions per decision, minimising the completion time: the time spent plus the cost of
     finishing by pick&place from the leaf (failures pay ``task.failure_penalty``). Subtrees
-    searched to the end close, so small tables are searched exhaustively. ``exploration`` is
-    PUCT's constant on normalised values and ``fpu_reduction`` how much worse than its
-    parent's best an unvisited child counts (larger: deeper before wider). ``rollout`` runs
-    the paper's greedy planner that many steps from each new node before the pick&place
-    estimate (slower, and no better in the experiment: see the README).
+    whose leaves all ended the episode close, and the search stops if the whole tree does.
+    ``exploration`` is PUCT's constant on normalised values and ``fpu_reduction`` how much
+    worse than its parent's best an unvisited child counts (larger: deeper before wider).
+    ``rollout`` runs the paper's greedy planner that many steps from each new node before the
+    pick&place estimate (slower, and no better in the experiment: see the README).
 
     ``evaluator(obs, valid) -> (priors, value)``, a learned model say, guides the search
     instead of the uniform prior and the pick&place estimate: it gets each new node's state

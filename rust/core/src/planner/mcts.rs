@@ -13,7 +13,8 @@
 //! could follow: a node keeps the best (lowest) one found below it, and PUCT ranks children
 //! by that, normalised between the cost of finishing by pick&place from the root (0) and
 //! the best plan found (1). A subtree whose leaves are all terminal is closed and never
-//! visited again, so small tables are searched exhaustively and the search stops early.
+//! visited again, and the search stops early once the whole tree is (pushes can undo each
+//! other, so on most tables it never is).
 //! The decision is the root child of the best plan (ties: more visits, then the node's
 //! shuffled order). Ties in selection go to a per-node order shuffled by the decision's
 //! generator, so the search is a pure function of (seed, observation).
@@ -24,7 +25,7 @@ use crate::task::{ActionKind, Status, Task, TaskState};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-/// Most simulations per decision: about a minute of search at n = 10.
+/// Most simulations per decision: minutes of search at n = 10.
 pub const MAX_SIMULATIONS: usize = 100_000;
 
 /// Longest greedy rollout from a leaf (steps): more than any episode of greedy needs.
@@ -112,7 +113,8 @@ struct Search<'a> {
     params: MctsParams,
     rng: ChaCha8Rng,
     nodes: Vec<Node>,
-    /// Finishing by pick&place from the root (s): normalised value 0.
+    /// The root's estimate of the time left (s; by default finishing by pick&place):
+    /// normalised value 0.
     reference: f64,
     /// Lowest plan cost found (s): normalised value 1.
     best: f64,
