@@ -24,7 +24,7 @@ from forearm_push import Config, ConfigError, SceneError
 from forearm_push._core import TaskState
 from forearm_push.config import config_dict, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv
-from forearm_push.policies import GreedyPolicy, LookaheadPolicy, RandomPolicy
+from forearm_push.policies import GreedyPolicy, LookaheadPolicy, MCTSPolicy, RandomPolicy
 from forearm_push.vector import SortVectorEnv
 
 ID = forearm_push.registration.SORT_V0
@@ -258,7 +258,10 @@ def test_corrupted_snapshot_bytes_load_or_raise(
     usable(shared)
 
 
-POLICIES = [GreedyPolicy(), RandomPolicy(seed=1), LookaheadPolicy(depth=1, beam=2)]
+POLICIES = [
+    GreedyPolicy(), RandomPolicy(seed=1), LookaheadPolicy(depth=1, beam=2),
+    MCTSPolicy(simulations=8),
+]  # fmt: skip
 
 
 @given(
