@@ -1,6 +1,6 @@
 """Type stub of the Rust extension ``forearm_push._core``."""
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from os import PathLike
 from typing import Any
 
@@ -101,7 +101,18 @@ class SortCore:
 
 class Planner:
     def __init__(
-        self, config: Config, kind: str, seed: int = 0, depth: int = 2, beam: int = 4
+        self,
+        config: Config,
+        kind: str,
+        seed: int = 0,
+        depth: int = 2,
+        beam: int = 4,
+        simulations: int | None = None,
+        exploration: float | None = None,
+        fpu_reduction: float | None = None,
+        rollout: int | None = None,
+        evaluator: Callable[[NDArray[np.float32], NDArray[np.int64]], tuple[Any, float | None]]
+        | None = None,
     ) -> None: ...
     @property
     def obs_len(self) -> int: ...

@@ -9,8 +9,10 @@ built for an env (``GreedyPolicy(env)``, wrapped or not, single or vectorized) o
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -62,7 +64,7 @@ class PlannerPolicy:
         seed: int = 0,
         *,
         config: ConfigLike = None,
-        **planner_args: int,
+        **planner_args: Any,
     ) -> None:
         self.config = planning_config(env, config, type(self).__name__)
         self.seed = seed
@@ -171,15 +173,104 @@ class LookaheadPolicy(PlannerPolicy):
         super().__init__(env, seed, config=config, depth=depth, beam=beam)
 
 
+#: Most MCTS simulations per decision (the core's bound: minutes of search at n = 10).
+MAX_SIMULATIONS = 100_000
+#: Longest greedy rollout from an MCTS leaf (the core's bound).
+MAX_ROLLOUT = 64
+
+
+def _integer(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an integer in ``[low, high]``, or ``ValueError`` naming it."""
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if ok and low <= int(value) <= high:
+        return int(value)
+    raise ValueError(f"{name} = {value!r} is out of range: need an integer in [{low}, {high}]")
+
+
+def _constant(name: str, value: Any) -> float:
+    """``value`` as a finite number >= 0, or ``ValueError`` naming it."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok and math.isfinite(value) and value >= 0:
+        return float(value)
+    raise ValueError(f"{name} = {value!r} is out of range: need a finite number >= 0")
+
+
+#: An MCTS guide: (observation, valid actions) -> (a prior weight per valid action, the
+#: seconds left or None).
+Evaluator = Callable[[NDArray[np.float32], NDArray[np.int64]], tuple[Any, float | None]]
+
+
+class MCTSPolicy(PlannerPolicy):
+    """Monte Carlo tree search (PUCT) over the valid picks and pushes, ``simulations`` node
+    expansions per decision, minimising the completion time: the time spent plus the cost of
+    finishing by pick&place from the leaf (failures pay ``task.failure_penalty``). Subtrees
+    whose leaves all ended the episode close, and the search stops if the whole tree does.
+    ``exploration`` is PUCT's constant on normalised values and ``fpu_reduction`` how much
+    worse than its parent's best an unvisited child counts (larger: deeper before wider).
+    ``rollout`` runs the paper's greedy planner that many steps from each new node before the
+    pick&place estimate (slower, and no better in the experiment: see the README).
+
+    ``evaluator(obs, valid) -> (priors, value)``, a learned model say, guides the search
+    instead of the uniform prior and the pick&place estimate: it gets each new node's state
+    observation (float32) and its valid actions (int64), and returns one non-negative weight
+    per valid action and the seconds it estimates finishing takes (or ``None`` for the
+    pick&place estimate). It must be deterministic for decisions to stay so; it is called
+    with the GIL held, so a batch's searches take turns in it, and what it raises, predict
+    raises."""
+
+    kind = "mcts"
+
+    def __init__(
+        self,
+        env: Any = None,
+        simulations: int = 100,
+        seed: int = 0,
+        *,
+        config: ConfigLike = None,
+        exploration: float = 4.0,
+        fpu_reduction: float = 0.25,
+        rollout: int = 0,
+        evaluator: Evaluator | None = None,
+    ) -> None:
+        if evaluator is not None and not callable(evaluator):
+            raise TypeError(f"evaluator must be callable, not {type(evaluator).__name__}")
+        self.simulations = _integer("simulations", simulations, 1, MAX_SIMULATIONS)
+        self.rollout = _integer("rollout", rollout, 0, MAX_ROLLOUT)
+        self.exploration = _constant("exploration", exploration)
+        self.fpu_reduction = _constant("fpu_reduction", fpu_reduction)
+        super().__init__(
+            env,
+            seed,
+            config=config,
+            simulations=self.simulations,
+            exploration=self.exploration,
+            fpu_reduction=self.fpu_reduction,
+            rollout=self.rollout,
+            evaluator=evaluator,
+        )
+
+    def __repr__(self) -> str:
+        return f"MCTSPolicy(simulations={self.simulations}, seed={self.seed})"
+
+
 NAMES = (
-    "pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead", "random",
+    "pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead", "mcts",
+    "random",
 )  # fmt: skip
 
 
 def make_policy(
-    name: str, config: ConfigLike = None, seed: int = 0, depth: int = 2, beam: int = 3
+    name: str,
+    config: ConfigLike = None,
+    seed: int = 0,
+    depth: int = 2,
+    beam: int = 3,
+    simulations: int = 100,
 ) -> PlannerPolicy:
-    """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's."""
+    """A shipped policy by name (one of ``NAMES``); ``depth`` and ``beam`` are lookahead's,
+    ``simulations`` MCTS's budget."""
+    if name == "mcts":
+        return MCTSPolicy(simulations=simulations, config=config, seed=seed)
     if name == "pick_place":
         return PickPlacePolicy(config=config, seed=seed, order="random")
     if name == "pick_place_greedy":
