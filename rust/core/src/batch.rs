@@ -106,7 +106,7 @@ pub struct Buffers {
     pub sorted: Vec<u32>,
     /// All sorted.
     pub is_success: Vec<bool>,
-    /// Episode status after the step: 0 running, 1 success, 2 fallen, 3 stuck (and 0 for
+    /// Episode status after the step: 0 running, 1 success, 2 fallen, 3 stuck, 4 toppled (and 0 for
     /// an episode cut by the step limit).
     pub status: Vec<u8>,
     /// SameStep only: the observation that ended the episode, `n_envs x obs_len` (rows of
@@ -553,6 +553,7 @@ fn step_one(
             Status::Success => 1,
             Status::Fallen => 2,
             Status::Stuck => 3,
+            Status::Toppled => 4,
         },
     };
     let finished = terminated || r.truncated;

@@ -129,6 +129,8 @@ pub struct SceneConfig {
     pub object_radius: f64,
     /// Object mass (kg).
     pub object_mass: f64,
+    /// Object height (m): the cylinders of the 3D execution.
+    pub object_height: f64,
     /// Sampling range of object and goal centres in x (m).
     pub workspace_x: [f64; 2],
     /// Sampling range of object and goal centres in y (m).
@@ -189,6 +191,34 @@ pub struct PhysicsConfig {
     pub settle_speed: f64,
     /// Longest settling phase (s).
     pub settle_time: f64,
+    /// Which engine executes a step: the 2D model or the arm in 3D.
+    pub execution: ExecutionMode,
+}
+
+/// Which engine `step` executes an action with (`physics.execution`); predictions and the
+/// planners always use the 2D model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ExecutionMode {
+    /// The 2D model: the pick places its object, the push runs in rapier2d.
+    #[serde(rename = "2d")]
+    Planar,
+    /// The arm's collision shapes along its joint trajectory, cylinders on a table, in
+    /// rapier3d ([`crate::physics3d`]).
+    #[serde(rename = "3d")]
+    Spatial,
+}
+
+/// `[physics3d]`: the rapier3d world of the 3D execution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Physics3dConfig {
+    /// Simulation step (s).
+    pub time_step: f64,
+    /// Solver iterations (rapier substeps) per step.
+    pub solver_substeps: usize,
+    /// An object whose axis ends tilted from the vertical by more than this has toppled
+    /// (degrees).
+    pub topple_angle: f64,
 }
 
 /// What a masked action does.
@@ -345,6 +375,8 @@ pub struct Config {
     pub push: PushConfig,
     /// `[physics]`
     pub physics: PhysicsConfig,
+    /// `[physics3d]`
+    pub physics3d: Physics3dConfig,
     /// `[task]`
     pub task: TaskConfig,
     /// `[render]`
@@ -529,7 +561,7 @@ impl Config {
             "m: the table's size sets the longest sweep",
         );
         const GRIPPER: Rule = Rule::Between(0.0, MAX_GRIPPER, "m");
-        let floats: [(&str, f64, Rule); 43] = [
+        let floats: [(&str, f64, Rule); 46] = [
             (
                 "robot.base_radius",
                 self.robot.base_radius,
@@ -583,6 +615,21 @@ impl Config {
             ("robot.gripper[2]", self.robot.gripper[2], GRIPPER),
             ("scene.object_radius", s.object_radius, Rule::Positive),
             ("scene.object_mass", s.object_mass, Rule::Positive),
+            (
+                "scene.object_height",
+                s.object_height,
+                Rule::PositiveUpTo(MAX_OBJECT_HEIGHT, "m"),
+            ),
+            (
+                "physics3d.time_step",
+                self.physics3d.time_step,
+                Rule::Between(MIN_DT, MAX_DT, "s: it sets the physics steps of an action"),
+            ),
+            (
+                "physics3d.topple_angle",
+                self.physics3d.topple_angle,
+                Rule::PositiveUpTo(90.0, "degrees of tilt"),
+            ),
             ("scene.workspace_x[0]", s.workspace_x[0], EXTENT),
             ("scene.workspace_x[1]", s.workspace_x[1], EXTENT),
             ("scene.workspace_y[0]", s.workspace_y[0], EXTENT),
@@ -684,6 +731,12 @@ impl Config {
         let counts = [
             ("scene.max_objects", s.max_objects, 1, 64),
             ("physics.solver_iterations", ph.solver_iterations, 1, 64),
+            (
+                "physics3d.solver_substeps",
+                self.physics3d.solver_substeps,
+                1,
+                64,
+            ),
             ("timing.sweep_samples", t.sweep_samples, 2, 1000),
             ("timing.approach_samples", t.approach_samples, 2, 1000),
             (
@@ -802,6 +855,9 @@ pub const MAX_COLLISION_STEP: f64 = 0.5;
 
 /// Largest gripper size (m).
 pub const MAX_GRIPPER: f64 = 0.5;
+
+/// Largest object height (m).
+pub const MAX_OBJECT_HEIGHT: f64 = 1.0;
 
 /// Largest goal radius (m): the fallback grid of place points spans the goal disk.
 pub const MAX_GOAL_RADIUS: f64 = 1.0;

@@ -2,10 +2,12 @@
 //!
 //! The planners always predict with the 2D engine ([`Planar`]: the pick places its object,
 //! the push runs in rapier2d); an env executes its steps with whichever engine its config
-//! names, and the task does not care which one ran.
+//! names ([`crate::physics3d::Spatial`] for `physics.execution = "3d"`), and the task does
+//! not care which one ran.
 
 use crate::config::Config;
 use crate::physics::PushSim;
+use crate::physics3d::{Report, Spatial};
 use crate::push::PushPlan;
 use crate::scene::Scene;
 use crate::task::{Action, Plan};
@@ -13,8 +15,10 @@ use crate::task::{Action, Plan};
 /// What executing an action did.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Execution {
-    /// Object centres afterwards, in the scene's order.
+    /// Object centres afterwards, in the scene's order (projected onto the table).
     pub positions: Vec<[f64; 2]>,
+    /// What the 3D engine saw (contacts, toppled and fallen objects); `None` from the 2D one.
+    pub report: Option<Report>,
 }
 
 /// Executes a feasible action's plan on a table.
@@ -53,6 +57,24 @@ impl Engine for Planar {
             Plan::Pick { place, .. } => positions[action.object] = *place,
             Plan::Push { sweep, .. } => self.sweep(&scene.positions, sweep, &mut positions),
         }
-        Execution { positions }
+        Execution {
+            positions,
+            report: None,
+        }
+    }
+}
+
+impl Engine for Spatial {
+    fn execute(&mut self, scene: &Scene, action: Action, plan: &Plan) -> Execution {
+        let (timing, pick) = match plan {
+            Plan::Pick { timing, .. } => (timing, Some(action.object)),
+            Plan::Push { timing, .. } => (timing, None),
+        };
+        let mut positions = Vec::with_capacity(scene.len());
+        let report = self.run(&scene.positions, timing, pick, &mut positions);
+        Execution {
+            positions,
+            report: Some(report),
+        }
     }
 }

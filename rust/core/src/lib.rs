@@ -6,6 +6,7 @@ pub mod batch;
 pub mod config;
 pub mod execute;
 pub mod physics;
+pub mod physics3d;
 pub mod planner;
 pub mod push;
 pub mod render;

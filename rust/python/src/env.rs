@@ -97,6 +97,7 @@ fn status_name(status: Status) -> Option<&'static str> {
         Status::Success => Some("success"),
         Status::Fallen => Some("fallen"),
         Status::Stuck => Some("stuck"),
+        Status::Toppled => Some("toppled"),
     }
 }
 

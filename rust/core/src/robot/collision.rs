@@ -97,9 +97,9 @@ impl Geometry {
         }
     }
 
-    /// The rotation from parry's frame of this shape to the URDF's (parry's cylinders run
-    /// along y).
-    fn to_parry(&self) -> UnitQuaternion<f64> {
+    /// The rotation from parry's frame of this shape to the URDF's (parry's and rapier's
+    /// cylinders run along y).
+    pub fn to_parry(&self) -> UnitQuaternion<f64> {
         match self {
             // Turns parry's y onto the URDF's z.
             Geometry::Cylinder { .. } => {

@@ -231,6 +231,12 @@ impl Ur5 {
             .collect()
     }
 
+    /// Every collision shape's pose in `base_link` at `q`, in the order of
+    /// [`ArmShapes::shapes`] (no link names: the 3D engine's per-step form).
+    pub fn shape_poses(&self, q: &Joints) -> Vec<Isometry3<f64>> {
+        self.collision.poses(&self.fk, q)
+    }
+
     /// The first link (in chain order) closer than `margin` to the table plane or the base
     /// at `q`, or `None` if every link clears both. Allocation-free.
     pub fn first_contact(&self, q: &Joints, margin: f64) -> Option<Contact> {

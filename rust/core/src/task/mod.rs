@@ -17,8 +17,9 @@ use plan::PlanCache;
 pub use plan::{Invalid, Plan};
 pub use state::{SnapshotError, TaskState};
 
-use crate::config::{Config, FailurePenalty, InvalidAction};
+use crate::config::{Config, ExecutionMode, FailurePenalty, InvalidAction};
 use crate::execute::{Engine, Planar};
+use crate::physics3d::{Report, Spatial};
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
 use crate::scene::{dist, on_table, Scene, SceneError};
@@ -95,6 +96,9 @@ pub struct Outcome {
     pub duration: f64,
     /// Objects whose centre moved by more than 0.1 mm.
     pub moved: Vec<usize>,
+    /// What the 3D execution saw, for a step executed in 3D (`physics.execution = "3d"`);
+    /// `None` for a prediction, a 2D step or an invalid action.
+    pub report: Option<Report>,
 }
 
 impl Outcome {
@@ -115,6 +119,8 @@ pub enum Status {
     Fallen,
     /// Objects remain unsorted but no action is valid.
     Stuck,
+    /// An object ended tipped over in the 3D execution.
+    Toppled,
 }
 
 impl Status {
@@ -122,7 +128,7 @@ impl Status {
     pub fn is_failure(self) -> bool {
         match self {
             Status::Running | Status::Success => false,
-            Status::Fallen | Status::Stuck => true,
+            Status::Fallen | Status::Stuck | Status::Toppled => true,
         }
     }
 }
@@ -154,6 +160,8 @@ pub struct Model {
 pub struct Task {
     model: Arc<Model>,
     planar: Planar,
+    /// The engine of `step` under `physics.execution = "3d"`.
+    spatial: Option<Box<Spatial>>,
     state: TaskState,
     /// Set by [`Task::panic_next_step`].
     test_panic: bool,
@@ -175,6 +183,8 @@ impl Task {
     /// A task with an empty table; call [`Task::reset`] before stepping.
     pub fn new(model: Arc<Model>) -> Task {
         let planar = Planar::new(&model.config);
+        let spatial = (model.config.physics.execution == ExecutionMode::Spatial)
+            .then(|| Box::new(Spatial::new(&model.config, model.timing.robot())));
         let state = TaskState {
             scene: Scene {
                 positions: Vec::new(),
@@ -194,6 +204,7 @@ impl Task {
         Task {
             model,
             planar,
+            spatial,
             state,
             test_panic: false,
         }
@@ -287,7 +298,7 @@ impl Task {
         let rejected = match self.state.status {
             Status::Running => return Ok(()),
             Status::Success => SceneError::AlreadySorted,
-            Status::Fallen | Status::Stuck => SceneError::Unplayable,
+            Status::Fallen | Status::Stuck | Status::Toppled => SceneError::Unplayable,
         };
         self.state = before;
         Err(rejected.into())
@@ -424,6 +435,7 @@ impl Task {
             positions,
             duration,
             moved,
+            report: None,
         }
     }
 
@@ -453,7 +465,16 @@ impl Task {
     /// Executes the action with index `action`.
     pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
         let decoded = self.check(action)?;
-        let outcome = self.predict(decoded);
+        let mut outcome = self.predict(decoded);
+        if let (Some(engine), Ok(plan)) = (self.spatial.as_deref_mut(), &outcome.plan) {
+            let executed = engine.execute(&self.state.scene, decoded, plan);
+            let before = &self.state.scene.positions;
+            outcome.moved = (0..before.len())
+                .filter(|&j| dist(executed.positions[j], before[j]) > 1e-4)
+                .collect();
+            outcome.positions = executed.positions;
+            outcome.report = executed.report;
+        }
         let model = Arc::clone(&self.model);
         let task = &model.config.task;
         let h_before = heuristic(&self.state.scene, &self.state.scene.positions);
@@ -488,7 +509,11 @@ impl Task {
             self.state.moves += 1;
             self.state.plans.clear();
         }
-        self.state.status = self.status_now();
+        self.state.status = match &outcome.report {
+            Some(r) if !r.fallen.is_empty() => Status::Fallen,
+            Some(r) if !r.toppled.is_empty() => Status::Toppled,
+            _ => self.status_now(),
+        };
         if self.state.status == Status::Success {
             reward += task.success_bonus;
         }

@@ -1,0 +1,738 @@
+//! The 3D execution engine: an action executed by the arm itself, in rapier3d.
+//!
+//! The table is a fixed cuboid with its top at z = 0 and the configured extent, so an
+//! object pushed past its edge falls. The objects are dynamic upright cylinders (the
+//! scene's radius, `scene.object_height`, `scene.object_mass`) under gravity. Each of the
+//! arm's collision shapes ([`crate::robot::collision`], the URDF's `<collision>` primitives
+//! and the optional gripper box) is a kinematic position-based body, posed every step by
+//! forward kinematics of the action's time-parameterised joint trajectory
+//! ([`crate::robot::timing::ActionTiming::config_at`]): the trapezoidal joint moves and the
+//! Cartesian segments through their IK samples. The whole action runs, approach to return.
+//!
+//! A pick grasps as the paper's Gazebo runs did: when the gripper closes, the object is
+//! attached to `tool0` (a kinematic body carried at its pose relative to the tool then)
+//! and it is released, dynamic again, when the gripper opens at the place point. The
+//! picked object never collides with the arm during its own pick (the fingers around it are
+//! not modelled; without this the flange would sit inside it at the grasp), but it does
+//! with the other objects, as the approach, lift and transit links do.
+//!
+//! Friction: between objects and with the arm, `physics.friction` (the 2D contact value);
+//! with the table, `physics.table_friction` (the table's collider takes the minimum).
+//!
+//! # Speed
+//!
+//! Only stretches where something can happen are simulated:
+//! * an object is out of the world, standing where it is, until a link's swept AABB (or a
+//!   moving object's, or the carried object's) comes within [`ACTIVATION_GAP`] of its AABB;
+//! * while every object in the world is at rest and every link (and the carried object) is
+//!   more than [`ACTIVATION_GAP`] from every object, time runs on without physics, and the
+//!   kinematic bodies are teleported to where the trajectory is when physics resumes.
+//!
+//! # No tunnelling
+//!
+//! rapier's CCD does not sweep kinematic bodies, so a step is split into substeps whenever
+//! a shape would travel (its centre's displacement plus its rotation times its bounding
+//! radius) more than half of the object radius plus the shape's smallest half extent: a
+//! link cannot jump over an object within a substep.
+//!
+//! # Determinism
+//!
+//! Each execution starts from a freshly built world; bodies enter in a fixed order; nothing
+//! depends on time or hash order; rapier's `enhanced-determinism` does its float functions
+//! in software. The same inputs give bit-identical outputs.
+
+use crate::config::Config;
+use crate::robot::collision::Geometry;
+use crate::robot::timing::{ActionTiming, Motion};
+use crate::robot::Ur5;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use rapier3d::prelude::*;
+use std::sync::Arc;
+
+/// Gap (m) between AABBs under which an object enters the world, or physics runs: above
+/// rapier's contact prediction distance (2 cm), so contacts exist before anything touches.
+pub const ACTIVATION_GAP: f64 = 0.03;
+
+/// Speed (m/s; spin as rim speed) under which a body is at rest.
+pub const QUIET_SPEED: f64 = 2e-4;
+
+/// Depth (m) under the table top past which a falling object has left it: it is taken out
+/// of the world where it is.
+const FALL_DEPTH: f64 = 0.05;
+
+/// A contact closer than this (m) counts as touching (rapier also keeps speculative
+/// contacts up to its prediction distance apart).
+const TOUCH: f32 = 1e-3;
+
+/// Most substeps a physics step is split into to keep the arm's travel per substep short.
+const MAX_SUBSTEPS: usize = 64;
+
+/// Collision groups: the table, the objects, the arm, and the object being picked (which
+/// ignores the arm).
+const TABLE: Group = Group::GROUP_1;
+const OBJECT: Group = Group::GROUP_2;
+const ARM: Group = Group::GROUP_3;
+const PICKED: Group = Group::GROUP_4;
+
+/// Collider roles, in `user_data`: the kind in the high half, the index in the low.
+const ROLE_TABLE: u128 = 0;
+const ROLE_SHAPE: u128 = 1;
+const ROLE_OBJECT: u128 = 2;
+
+/// A link touching an object during one segment of the action.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmContact {
+    /// The link (or `gripper`).
+    pub link: Arc<str>,
+    /// The object.
+    pub object: usize,
+    /// The index of the segment (motion) in the action, from 0.
+    pub segment: usize,
+    /// Its motion.
+    pub motion: Motion,
+    /// When the contact began, seconds from the action's start.
+    pub time: f64,
+}
+
+/// What a 3D execution saw, besides the final positions.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Report {
+    /// Every (link, object, segment) that touched, in the order the contacts began.
+    pub contacts: Vec<ArmContact>,
+    /// Objects whose axis ended tilted past `physics3d.topple_angle`.
+    pub toppled: Vec<usize>,
+    /// Objects that fell off the table's edge.
+    pub fallen: Vec<usize>,
+    /// Whether the pick's gripper closed with its object away from the tool axis (by more
+    /// than the object radius), so nothing was grasped.
+    pub missed_grasp: bool,
+    /// Physics steps simulated (substeps counted).
+    pub steps: usize,
+    /// Steps of the trajectory passed over without physics.
+    pub skipped: usize,
+    /// The longest travel of an arm shape in one simulated substep near an object (m).
+    pub max_travel: f64,
+    /// The deepest overlap rapier reported between an arm shape and an object (m).
+    pub max_penetration: f64,
+    /// Whether every object was at rest when the settling ended.
+    pub settled: bool,
+}
+
+/// One arm collision shape as a kinematic body.
+struct ShapeBody {
+    link: Arc<str>,
+    body: RigidBodyHandle,
+    collider: ColliderHandle,
+    /// The shape's frame to its collider's (rapier's cylinders run along y).
+    to_rapier: UnitQuaternion<f64>,
+    /// Its bounding radius (m).
+    bound: f64,
+    /// Travel per substep allowed (m).
+    max_travel: f64,
+}
+
+/// The 3D engine: a reusable rapier3d world for one config's arm and objects.
+pub struct Spatial {
+    world: PhysicsWorld,
+    robot: Ur5,
+    shapes: Vec<ShapeBody>,
+    objects: Vec<Option<RigidBodyHandle>>,
+    rest: Vec<[f64; 2]>,
+    out: Vec<bool>,
+    radius: f64,
+    half_height: f64,
+    mass: f32,
+    friction: f32,
+    restitution: f32,
+    table_friction: f32,
+    table_x: [f64; 2],
+    table_y: [f64; 2],
+    dt: f64,
+    cos_topple: f64,
+    settle_speed: f64,
+    settle_steps: usize,
+    grasp_height: f64,
+}
+
+/// A configuration's arm poses: each shape's pose in the world, and tool0's.
+#[derive(Clone)]
+struct ArmPose {
+    shapes: Vec<Isometry3<f64>>,
+    tool: Isometry3<f64>,
+}
+
+/// The carried object of a pick: which, and its pose in tool0's frame.
+#[derive(Clone, Copy)]
+struct Grip {
+    object: usize,
+    offset: Isometry3<f64>,
+}
+
+impl Spatial {
+    /// An engine for `config`'s scene and physics, with `robot`'s collision shapes.
+    pub fn new(config: &Config, robot: &Ur5) -> Spatial {
+        let ph = &config.physics;
+        let p3 = &config.physics3d;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -ph.gravity as f32);
+        let params = &mut world.integration_parameters;
+        params.dt = p3.time_step as f32;
+        params.num_solver_iterations = p3.solver_substeps;
+        // Recycled contacts keep their points for centimetres of motion: too stale for
+        // 3 cm cylinders rolling along each other.
+        params.contact_recycling = false;
+        let radius = config.scene.object_radius;
+        let mut engine = Spatial {
+            world,
+            robot: robot.clone(),
+            shapes: Vec::new(),
+            objects: Vec::new(),
+            rest: Vec::new(),
+            out: Vec::new(),
+            radius,
+            half_height: 0.5 * config.scene.object_height,
+            mass: config.scene.object_mass as f32,
+            friction: ph.friction as f32,
+            restitution: ph.restitution as f32,
+            table_friction: ph.table_friction as f32,
+            table_x: config.scene.table_x,
+            table_y: config.scene.table_y,
+            dt: p3.time_step,
+            cos_topple: libm::cos(p3.topple_angle.to_radians()),
+            settle_speed: ph.settle_speed,
+            settle_steps: (ph.settle_time / p3.time_step).ceil() as usize,
+            grasp_height: config.timing.grasp_height,
+        };
+        engine.clear();
+        engine
+    }
+
+    /// Empties the world (keeping the pipeline's scratch memory), then adds the table and
+    /// the arm at its home pose.
+    fn clear(&mut self) {
+        let w = &mut self.world;
+        w.islands = IslandManager::new();
+        w.broad_phase = DefaultBroadPhase::default();
+        w.narrow_phase = NarrowPhase::new();
+        w.bodies = RigidBodySet::new();
+        w.colliders = ColliderSet::new();
+        w.impulse_joints = ImpulseJointSet::new();
+        w.multibody_joints = MultibodyJointSet::new();
+        w.soft_bodies = SoftBodySet::new();
+        let (x, y) = (self.table_x, self.table_y);
+        let half = 0.5;
+        w.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(
+                (0.5 * (x[0] + x[1])) as f32,
+                (0.5 * (y[0] + y[1])) as f32,
+                -half,
+            )),
+            ColliderBuilder::cuboid(
+                (0.5 * (x[1] - x[0])) as f32,
+                (0.5 * (y[1] - y[0])) as f32,
+                half,
+            )
+            .friction(self.table_friction)
+            .friction_combine_rule(CoefficientCombineRule::Min)
+            .restitution(self.restitution)
+            .collision_groups(InteractionGroups::new(
+                TABLE,
+                OBJECT | PICKED,
+                InteractionTestMode::And,
+            ))
+            .user_data(ROLE_TABLE << 64),
+        );
+        self.shapes.clear();
+        let shapes = self.robot.collision().shapes().to_vec();
+        for (k, s) in shapes.iter().enumerate() {
+            let builder = match s.geometry {
+                Geometry::Box { half } => {
+                    ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
+                }
+                Geometry::Cylinder {
+                    radius,
+                    half_length,
+                } => ColliderBuilder::cylinder(half_length as f32, radius as f32),
+                Geometry::Capsule {
+                    radius,
+                    half_length,
+                } => ColliderBuilder::capsule_z(half_length as f32, radius as f32),
+                Geometry::Sphere { radius } => ColliderBuilder::ball(radius as f32),
+            };
+            let thinnest = match s.geometry {
+                Geometry::Box { half } => half.iter().copied().fold(f64::INFINITY, f64::min),
+                Geometry::Cylinder {
+                    radius,
+                    half_length,
+                } => radius.min(half_length),
+                Geometry::Capsule { radius, .. } | Geometry::Sphere { radius } => radius,
+            };
+            let (body, collider) = w.insert(
+                RigidBodyBuilder::kinematic_position_based().can_sleep(false),
+                builder
+                    .friction(self.friction)
+                    .restitution(self.restitution)
+                    .collision_groups(InteractionGroups::new(
+                        ARM,
+                        OBJECT,
+                        InteractionTestMode::And,
+                    ))
+                    .user_data((ROLE_SHAPE << 64) | k as u128),
+            );
+            self.shapes.push(ShapeBody {
+                link: s.link.clone(),
+                body,
+                collider,
+                to_rapier: s.geometry.to_parry(),
+                bound: s.geometry.bounding_radius(),
+                max_travel: 0.5 * (self.radius + thinnest),
+            });
+        }
+    }
+
+    /// The arm at configuration `q`.
+    fn arm_pose(&self, q: &crate::robot::Joints) -> ArmPose {
+        ArmPose {
+            shapes: self.robot.shape_poses(q),
+            tool: self.robot.fk(q),
+        }
+    }
+
+    /// Executes the action of `timing` on objects standing at `positions`; `pick` names the
+    /// object a pick grasps (at its `Close` segment) and releases (at its `Open`). Writes the
+    /// final centres, projected onto the table, into `out`.
+    ///
+    /// # Panics
+    /// If `timing` has no segments.
+    pub fn run(
+        &mut self,
+        positions: &[[f64; 2]],
+        timing: &ActionTiming,
+        pick: Option<usize>,
+        out: &mut Vec<[f64; 2]>,
+    ) -> Report {
+        assert!(!timing.segments.is_empty(), "an action has segments");
+        self.clear();
+        let n = positions.len();
+        self.objects.clear();
+        self.objects.resize(n, None);
+        self.rest.clear();
+        self.rest.extend_from_slice(positions);
+        self.out.clear();
+        self.out.resize(n, false);
+        let mut report = Report::default();
+        let starts: Vec<f64> = timing
+            .segments
+            .iter()
+            .scan(0.0, |t, s| {
+                let start = *t;
+                *t += s.duration;
+                Some(start)
+            })
+            .collect();
+        let close = pick.and_then(|_| {
+            timing
+                .segments
+                .iter()
+                .position(|s| s.motion == Motion::Close)
+        });
+        let open = pick.and_then(|_| {
+            timing
+                .segments
+                .iter()
+                .position(|s| s.motion == Motion::Open)
+        });
+        if let Some(i) = pick {
+            self.insert(i, true);
+        }
+        let total = timing.total();
+        let steps = (total / self.dt).ceil().max(1.0) as usize;
+        let mut now = self.arm_pose(&timing.segments[0].start());
+        self.place_arm(&now, None, true);
+        let mut grip: Option<Grip> = None;
+        let mut grasped = false;
+        // True when the kinematic bodies lag the trajectory (after a stretch without physics).
+        let mut stale = false;
+        let mut touching: Vec<(usize, usize, usize)> = Vec::new();
+        for k in 1..=steps + self.settle_steps {
+            let t = (k as f64 * self.dt).min(total);
+            let (segment, _) = timing.segment_at(t).expect("segments");
+            // The grasp and the release happen at the first step inside their segments.
+            if let (Some(i), Some(c)) = (pick, close) {
+                if segment >= c && !grasped {
+                    grasped = true;
+                    grip = self.grasp(i, &now, &mut report);
+                }
+            }
+            if let (Some(g), Some(o)) = (grip, open) {
+                if segment >= o {
+                    self.release(g.object);
+                    grip = None;
+                }
+            }
+            let settling = k > steps;
+            if settling && self.max_speed() < self.settle_speed {
+                break;
+            }
+            let next = self.arm_pose(&timing.config_at(t).expect("segments"));
+            self.activate(&now, &next, grip);
+            if !settling && self.max_speed() < QUIET_SPEED && !self.anything_near(&now, &next, grip)
+            {
+                report.skipped += 1;
+                stale = true;
+                now = next;
+                continue;
+            }
+            if stale {
+                self.place_arm(&now, grip, true);
+                stale = false;
+            }
+            let substeps = self.substeps(&now, &next);
+            self.world.integration_parameters.dt = (self.dt / substeps as f64) as f32;
+            let mut prev = now.clone();
+            for s in 1..=substeps {
+                let target = if s == substeps {
+                    next.clone()
+                } else {
+                    interpolate(&now, &next, s as f64 / substeps as f64)
+                };
+                report.max_travel = report.max_travel.max(self.travel(&prev, &target));
+                self.place_arm(&target, grip, false);
+                self.world.step();
+                report.steps += 1;
+                self.record_contacts(timing, &starts, t, &mut touching, &mut report);
+                self.drop_fallen(&mut report);
+                prev = target;
+            }
+            now = next;
+        }
+        report.settled = self.max_speed() < self.settle_speed;
+        out.clear();
+        for (i, &p) in positions.iter().enumerate() {
+            let q = match self.objects[i] {
+                Some(h) => {
+                    let body = &self.world.bodies[h];
+                    let up = body.rotation() * Vector::Z;
+                    if (up.z as f64) < self.cos_topple {
+                        report.toppled.push(i);
+                    }
+                    let c = body.translation();
+                    [c.x as f64, c.y as f64]
+                }
+                None => self.rest[i],
+            };
+            // An object that never moved keeps its exact f64 centre.
+            let same = q[0] as f32 == p[0] as f32 && q[1] as f32 == p[1] as f32;
+            out.push(if same { p } else { q });
+        }
+        report
+    }
+
+    /// Puts object `i` into the world standing upright where it rests (`picked`: it ignores
+    /// the arm).
+    fn insert(&mut self, i: usize, picked: bool) {
+        if self.objects[i].is_some() || self.out[i] {
+            return;
+        }
+        let p = self.rest[i];
+        let groups = if picked {
+            InteractionGroups::new(PICKED, TABLE | OBJECT, InteractionTestMode::And)
+        } else {
+            InteractionGroups::new(OBJECT, TABLE | OBJECT | ARM | PICKED, InteractionTestMode::And)
+        };
+        // The body's z is the cylinder's axis: rapier's cylinder runs along y.
+        let (body, _) = self.world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(p[0] as f32, p[1] as f32, self.half_height as f32))
+                .can_sleep(false),
+            ColliderBuilder::cylinder(self.half_height as f32, self.radius as f32)
+                .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                .mass(self.mass)
+                .friction(self.friction)
+                .restitution(self.restitution)
+                .collision_groups(groups)
+                .user_data((ROLE_OBJECT << 64) | i as u128),
+        );
+        self.objects[i] = Some(body);
+    }
+
+    /// The pick's gripper closes with the arm at `arm`: object `i` is attached to the tool
+    /// at its pose relative to it now, if its axis is within the object radius of the tool's.
+    fn grasp(&mut self, i: usize, arm: &ArmPose, report: &mut Report) -> Option<Grip> {
+        let h = self.objects[i]?;
+        let body = &mut self.world.bodies[h];
+        let pose = to_iso(body.position());
+        let tool = arm.tool.translation.vector;
+        let c = pose.translation.vector;
+        if libm::hypot(c.x - tool.x, c.y - tool.y) > self.radius
+            || (c.z - self.grasp_height).abs() > self.half_height
+        {
+            report.missed_grasp = true;
+            return None;
+        }
+        body.set_body_type(RigidBodyType::KinematicPositionBased, true);
+        Some(Grip {
+            object: i,
+            offset: arm.tool.inverse() * pose,
+        })
+    }
+
+    /// The gripper opens: the carried object is dynamic again, at rest.
+    fn release(&mut self, i: usize) {
+        if let Some(h) = self.objects[i] {
+            let body = &mut self.world.bodies[h];
+            body.set_body_type(RigidBodyType::Dynamic, true);
+            body.set_linvel(Vector::ZERO, true);
+            body.set_angvel(Vector::ZERO, true);
+        }
+    }
+
+    /// Moves the arm's bodies (and the carried object) to `arm`: teleported with `jump`,
+    /// else as the kinematic target of the next step.
+    fn place_arm(&mut self, arm: &ArmPose, grip: Option<Grip>, jump: bool) {
+        let mut set = |h: RigidBodyHandle, pose: Pose| {
+            let body = &mut self.world.bodies[h];
+            if jump {
+                body.set_position(pose, true);
+            }
+            body.set_next_kinematic_position(pose);
+        };
+        for (s, p) in self.shapes.iter().zip(&arm.shapes) {
+            set(s.body, to_pose(&(p * s.to_rapier)));
+        }
+        if let Some(g) = grip {
+            if let Some(h) = self.objects[g.object] {
+                set(h, to_pose(&(arm.tool * g.offset)));
+            }
+        }
+    }
+
+    /// World AABB of arm shape `k` at `pose`, widened by `gap`.
+    fn shape_aabb(&self, k: usize, pose: &Isometry3<f64>, gap: f64) -> Aabb {
+        let s = &self.shapes[k];
+        let shape = self.world.colliders[s.collider].shape();
+        widen(shape.compute_aabb(&to_pose(&(pose * s.to_rapier))), gap)
+    }
+
+    /// Object `i`'s AABB: its body's in the world (grown by twice its travel in a step when
+    /// it moves), its upright cylinder where it rests otherwise.
+    fn object_aabb(&self, i: usize) -> Aabb {
+        match self.objects[i] {
+            Some(h) => {
+                let body = &self.world.bodies[h];
+                let c = body.colliders()[0];
+                let extra = 2.0 * speed_of(body, self.radius) * self.dt;
+                widen(self.world.colliders[c].compute_aabb(), extra)
+            }
+            None => {
+                let (p, r) = (self.rest[i], self.radius as f32);
+                let c = Vector::new(p[0] as f32, p[1] as f32, 0.0);
+                Aabb::new(
+                    c - Vector::new(r, r, 0.0),
+                    c + Vector::new(r, r, 2.0 * self.half_height as f32),
+                )
+            }
+        }
+    }
+
+    /// The AABBs the arm sweeps from `a` to `b` (each shape's at both ends, merged), and the
+    /// carried object's, widened by `gap`.
+    fn swept(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>, gap: f64) -> Vec<Aabb> {
+        let mut out: Vec<Aabb> = (0..self.shapes.len())
+            .map(|k| {
+                self.shape_aabb(k, &a.shapes[k], gap)
+                    .merged(&self.shape_aabb(k, &b.shapes[k], gap))
+            })
+            .collect();
+        if let Some(g) = grip {
+            out.push(widen(self.object_aabb(g.object), gap));
+        }
+        out
+    }
+
+    /// Puts into the world every object the arm, the carried object or a moving object
+    /// comes within [`ACTIVATION_GAP`] of in the step from `a` to `b`.
+    fn activate(&mut self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) {
+        let arm = self.swept(a, b, grip, ACTIVATION_GAP);
+        let n = self.objects.len();
+        // An object entering can bring others in: repeat until nothing changes.
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for j in 0..n {
+                if self.objects[j].is_some() || self.out[j] {
+                    continue;
+                }
+                let bj = self.object_aabb(j);
+                let near_arm = arm.iter().any(|x| x.intersects(&bj));
+                let near_moving = !near_arm
+                    && (0..n).any(|m| {
+                        self.objects[m].is_some_and(|h| {
+                            !is_at_rest(&self.world.bodies[h], self.radius)
+                                && widen(self.object_aabb(m), ACTIVATION_GAP).intersects(&bj)
+                        })
+                    });
+                if near_arm || near_moving {
+                    self.insert(j, false);
+                    changed = true;
+                }
+            }
+        }
+    }
+
+    /// Whether the arm (or the carried object) comes within [`ACTIVATION_GAP`] of any
+    /// object in the step from `a` to `b`.
+    fn anything_near(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> bool {
+        let arm = self.swept(a, b, grip, ACTIVATION_GAP);
+        (0..self.objects.len()).any(|i| {
+            !self.out[i]
+                && grip.is_none_or(|g| g.object != i)
+                && arm.iter().any(|x| x.intersects(&self.object_aabb(i)))
+        })
+    }
+
+    /// How far arm shapes travel from `a` to `b`, the largest over shapes (m).
+    fn travel(&self, a: &ArmPose, b: &ArmPose) -> f64 {
+        self.shapes
+            .iter()
+            .enumerate()
+            .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound))
+            .fold(0.0, f64::max)
+    }
+
+    /// Substeps the step from `a` to `b` needs so that no shape travels more than its
+    /// allowance within one.
+    fn substeps(&self, a: &ArmPose, b: &ArmPose) -> usize {
+        let worst = self
+            .shapes
+            .iter()
+            .enumerate()
+            .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound) / s.max_travel)
+            .fold(0.0, f64::max);
+        (worst.ceil() as usize).clamp(1, MAX_SUBSTEPS)
+    }
+
+    /// Records each new touching (shape's link, object, segment) of the last step at time
+    /// `t`, and the deepest arm-object overlap.
+    fn record_contacts(
+        &self,
+        timing: &ActionTiming,
+        starts: &[f64],
+        t: f64,
+        seen: &mut Vec<(usize, usize, usize)>,
+        report: &mut Report,
+    ) {
+        let (segment, _) = timing.segment_at(t).expect("segments");
+        for pair in self.world.narrow_phase.contact_pairs() {
+            let (a, b) = (
+                self.world.colliders[pair.collider1].user_data,
+                self.world.colliders[pair.collider2].user_data,
+            );
+            let (shape, object) = match (a >> 64, b >> 64) {
+                (ROLE_SHAPE, ROLE_OBJECT) => (a as u64 as usize, b as u64 as usize),
+                (ROLE_OBJECT, ROLE_SHAPE) => (b as u64 as usize, a as u64 as usize),
+                _ => continue,
+            };
+            let Some((_, deepest)) = pair.find_deepest_contact() else {
+                continue;
+            };
+            if deepest.dist > TOUCH {
+                continue;
+            }
+            report.max_penetration = report.max_penetration.max(-deepest.dist as f64);
+            let link = &self.shapes[shape].link;
+            // Links with several shapes are reported once per object and segment.
+            let key = (
+                self.shapes.iter().position(|s| &s.link == link).expect("a link"),
+                object,
+                segment,
+            );
+            if !seen.contains(&key) {
+                seen.push(key);
+                report.contacts.push(ArmContact {
+                    link: link.clone(),
+                    object,
+                    segment,
+                    motion: timing.segments[segment].motion,
+                    time: t.max(starts[segment]),
+                });
+            }
+        }
+    }
+
+    /// Takes out of the world each object that fell past the table's edge, where it is.
+    fn drop_fallen(&mut self, report: &mut Report) {
+        for i in 0..self.objects.len() {
+            let Some(h) = self.objects[i] else { continue };
+            let c = self.world.bodies[h].translation();
+            if (c.z as f64) < -FALL_DEPTH {
+                self.rest[i] = [c.x as f64, c.y as f64];
+                self.world.remove_body_with_colliders(h, true);
+                self.objects[i] = None;
+                self.out[i] = true;
+                report.fallen.push(i);
+            }
+        }
+    }
+
+    /// The fastest dynamic object's speed (m/s, spin as rim speed); 0 with none.
+    fn max_speed(&self) -> f64 {
+        self.objects
+            .iter()
+            .flatten()
+            .map(|&h| &self.world.bodies[h])
+            .filter(|b| b.is_dynamic())
+            .map(|b| speed_of(b, self.radius))
+            .fold(0.0, f64::max)
+    }
+}
+
+/// The arm poses a fraction `f` of the way from `a` to `b` (each shape's translation
+/// interpolated linearly, its rotation spherically).
+fn interpolate(a: &ArmPose, b: &ArmPose, f: f64) -> ArmPose {
+    let lerp = |p: &Isometry3<f64>, q: &Isometry3<f64>| p.lerp_slerp(q, f);
+    ArmPose {
+        shapes: a.shapes.iter().zip(&b.shapes).map(|(p, q)| lerp(p, q)).collect(),
+        tool: lerp(&a.tool, &b.tool),
+    }
+}
+
+/// How far any point within `bound` of a shape's origin moves from `a` to `b` at most (m).
+fn shape_travel(a: &Isometry3<f64>, b: &Isometry3<f64>, bound: f64) -> f64 {
+    let d = (b.translation.vector - a.translation.vector).norm();
+    d + a.rotation.angle_to(&b.rotation) * bound
+}
+
+fn speed_of(body: &RigidBody, r: f64) -> f64 {
+    (body.linvel().length() as f64).max(body.angvel().length() as f64 * r)
+}
+
+fn is_at_rest(body: &RigidBody, r: f64) -> bool {
+    speed_of(body, r) < QUIET_SPEED
+}
+
+fn widen(b: Aabb, gap: f64) -> Aabb {
+    let g = Vector::splat(gap as f32);
+    Aabb::new(b.mins - g, b.maxs + g)
+}
+
+/// nalgebra (f64) to rapier's pose (f32).
+fn to_pose(p: &Isometry3<f64>) -> Pose {
+    let t = p.translation.vector;
+    let r = p.rotation.quaternion();
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(r.i as f32, r.j as f32, r.k as f32, r.w as f32).normalize(),
+    )
+}
+
+/// rapier's pose (f32) to nalgebra (f64).
+fn to_iso(p: &Pose) -> Isometry3<f64> {
+    let (t, r) = (p.translation, p.rotation);
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
+        )),
+    )
+}
