@@ -64,6 +64,20 @@ const FALL_DEPTH: f64 = 0.05;
 /// contacts up to its prediction distance apart).
 const TOUCH: f32 = 1e-3;
 
+/// The z component of the axis of an upright object, at least: cos 0.5 degrees. Only an
+/// upright object leaves the world at rest, so it comes back as it was.
+const UPRIGHT: f32 = 0.999_96;
+
+/// The name contacts give the object a pick carries (or has just placed), for its contacts
+/// with the others.
+pub const PICKED_LINK: &str = "picked_object";
+
+/// Whether a contact pair touches (within [`TOUCH`]).
+fn touching(pair: &ContactPair) -> bool {
+    pair.find_deepest_contact()
+        .is_some_and(|(_, c)| c.dist <= TOUCH)
+}
+
 /// Most substeps a physics step is split into to keep the arm's travel per substep short.
 const MAX_SUBSTEPS: usize = 64;
 
@@ -82,7 +96,7 @@ const ROLE_OBJECT: u128 = 2;
 /// A link touching an object during one segment of the action.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmContact {
-    /// The link (or `gripper`).
+    /// The link (or `gripper`, or [`PICKED_LINK`] for the object a pick carries).
     pub link: Arc<str>,
     /// The object.
     pub object: usize,
@@ -110,7 +124,9 @@ pub struct Report {
     pub steps: usize,
     /// Steps of the trajectory passed over without physics.
     pub skipped: usize,
-    /// The longest travel of an arm shape in one simulated substep near an object (m).
+    /// The largest travel of an arm shape in one simulated substep, as a fraction of its
+    /// allowance (half of the object radius plus the shape's smallest half extent): at most 1
+    /// (unless a step needed more than 64 substeps).
     pub max_travel: f64,
     /// The deepest overlap rapier reported between an arm shape and an object (m).
     pub max_penetration: f64,
@@ -122,7 +138,6 @@ pub struct Report {
 struct ShapeBody {
     link: Arc<str>,
     body: RigidBodyHandle,
-    collider: ColliderHandle,
     /// The shape's frame to its collider's (rapier's cylinders run along y).
     to_rapier: UnitQuaternion<f64>,
     /// Its bounding radius (m).
@@ -139,6 +154,10 @@ pub struct Spatial {
     objects: Vec<Option<RigidBodyHandle>>,
     rest: Vec<[f64; 2]>,
     out: Vec<bool>,
+    /// Whether each object has touched anything but the table.
+    disturbed: Vec<bool>,
+    /// The picked object of the running pick.
+    picked: Option<usize>,
     radius: f64,
     half_height: f64,
     mass: f32,
@@ -159,6 +178,8 @@ pub struct Spatial {
 struct ArmPose {
     shapes: Vec<Isometry3<f64>>,
     tool: Isometry3<f64>,
+    /// Each shape's world AABB (left empty for the interpolated poses of substeps).
+    aabbs: Vec<Aabb>,
 }
 
 /// The carried object of a pick: which, and its pose in tool0's frame.
@@ -189,6 +210,8 @@ impl Spatial {
             objects: Vec::new(),
             rest: Vec::new(),
             out: Vec::new(),
+            disturbed: Vec::new(),
+            picked: None,
             radius,
             half_height: 0.5 * config.scene.object_height,
             mass: config.scene.object_mass as f32,
@@ -267,7 +290,7 @@ impl Spatial {
                 } => radius.min(half_length),
                 Geometry::Capsule { radius, .. } | Geometry::Sphere { radius } => radius,
             };
-            let (body, collider) = w.insert(
+            let (body, _) = w.insert(
                 RigidBodyBuilder::kinematic_position_based().can_sleep(false),
                 builder
                     .friction(self.friction)
@@ -282,7 +305,6 @@ impl Spatial {
             self.shapes.push(ShapeBody {
                 link: s.link.clone(),
                 body,
-                collider,
                 to_rapier: s.geometry.to_parry(),
                 bound: s.geometry.bounding_radius(),
                 max_travel: 0.5 * (self.radius + thinnest),
@@ -292,9 +314,19 @@ impl Spatial {
 
     /// The arm at configuration `q`.
     fn arm_pose(&self, q: &crate::robot::Joints) -> ArmPose {
+        let shapes = self.robot.shape_poses(q);
+        let aabbs = self
+            .robot
+            .collision()
+            .shapes()
+            .iter()
+            .zip(&shapes)
+            .map(|(s, p)| aabb_of(&s.geometry, p))
+            .collect();
         ArmPose {
-            shapes: self.robot.shape_poses(q),
+            shapes,
             tool: self.robot.fk(q),
+            aabbs,
         }
     }
 
@@ -320,6 +352,9 @@ impl Spatial {
         self.rest.extend_from_slice(positions);
         self.out.clear();
         self.out.resize(n, false);
+        self.disturbed.clear();
+        self.disturbed.resize(n, false);
+        self.picked = pick;
         let mut report = Report::default();
         let starts: Vec<f64> = timing
             .segments
@@ -366,7 +401,7 @@ impl Spatial {
             }
             if let (Some(g), Some(o)) = (grip, open) {
                 if segment >= o {
-                    self.release(g.object);
+                    self.release(g, &now);
                     grip = None;
                 }
             }
@@ -375,9 +410,9 @@ impl Spatial {
                 break;
             }
             let next = self.arm_pose(&timing.config_at(t).expect("segments"));
-            self.activate(&now, &next, grip);
-            if !settling && self.max_speed() < QUIET_SPEED && !self.anything_near(&now, &next, grip)
-            {
+            let swept = self.swept(&now, &next, grip);
+            self.activate(&swept);
+            if !settling && self.max_speed() < QUIET_SPEED && !self.anything_near(&swept, grip) {
                 report.skipped += 1;
                 stale = true;
                 now = next;
@@ -404,6 +439,7 @@ impl Spatial {
                 self.drop_fallen(&mut report);
                 prev = target;
             }
+            self.deactivate(&swept, pick);
             now = next;
         }
         report.settled = self.max_speed() < self.settle_speed;
@@ -421,9 +457,12 @@ impl Spatial {
                 }
                 None => self.rest[i],
             };
-            // An object that never moved keeps its exact f64 centre.
+            // An object that touched nothing but the table stands where it stood (a resting
+            // body's contact with the table drifts it by a few tenths of a millimetre over
+            // seconds: solver noise, not physics).
             let same = q[0] as f32 == p[0] as f32 && q[1] as f32 == p[1] as f32;
-            out.push(if same { p } else { q });
+            let undisturbed = !self.disturbed[i] && pick != Some(i);
+            out.push(if same || undisturbed { p } else { q });
         }
         report
     }
@@ -438,12 +477,20 @@ impl Spatial {
         let groups = if picked {
             InteractionGroups::new(PICKED, TABLE | OBJECT, InteractionTestMode::And)
         } else {
-            InteractionGroups::new(OBJECT, TABLE | OBJECT | ARM | PICKED, InteractionTestMode::And)
+            InteractionGroups::new(
+                OBJECT,
+                TABLE | OBJECT | ARM | PICKED,
+                InteractionTestMode::And,
+            )
         };
         // The body's z is the cylinder's axis: rapier's cylinder runs along y.
         let (body, _) = self.world.insert(
             RigidBodyBuilder::dynamic()
-                .translation(Vector::new(p[0] as f32, p[1] as f32, self.half_height as f32))
+                .translation(Vector::new(
+                    p[0] as f32,
+                    p[1] as f32,
+                    self.half_height as f32,
+                ))
                 .can_sleep(false),
             ColliderBuilder::cylinder(self.half_height as f32, self.radius as f32)
                 .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
@@ -477,10 +524,12 @@ impl Spatial {
         })
     }
 
-    /// The gripper opens: the carried object is dynamic again, at rest.
-    fn release(&mut self, i: usize) {
-        if let Some(h) = self.objects[i] {
+    /// The gripper opens with the arm at `arm`: the carried object is dynamic again, at rest
+    /// where the tool holds it (the physics may have been idle since the last step).
+    fn release(&mut self, grip: Grip, arm: &ArmPose) {
+        if let Some(h) = self.objects[grip.object] {
             let body = &mut self.world.bodies[h];
+            body.set_position(to_pose(&(arm.tool * grip.offset)), true);
             body.set_body_type(RigidBodyType::Dynamic, true);
             body.set_linvel(Vector::ZERO, true);
             body.set_angvel(Vector::ZERO, true);
@@ -507,13 +556,6 @@ impl Spatial {
         }
     }
 
-    /// World AABB of arm shape `k` at `pose`, widened by `gap`.
-    fn shape_aabb(&self, k: usize, pose: &Isometry3<f64>, gap: f64) -> Aabb {
-        let s = &self.shapes[k];
-        let shape = self.world.colliders[s.collider].shape();
-        widen(shape.compute_aabb(&to_pose(&(pose * s.to_rapier))), gap)
-    }
-
     /// Object `i`'s AABB: its body's in the world (grown by twice its travel in a step when
     /// it moves), its upright cylinder where it rests otherwise.
     fn object_aabb(&self, i: usize) -> Aabb {
@@ -536,24 +578,23 @@ impl Spatial {
     }
 
     /// The AABBs the arm sweeps from `a` to `b` (each shape's at both ends, merged), and the
-    /// carried object's, widened by `gap`.
-    fn swept(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>, gap: f64) -> Vec<Aabb> {
-        let mut out: Vec<Aabb> = (0..self.shapes.len())
-            .map(|k| {
-                self.shape_aabb(k, &a.shapes[k], gap)
-                    .merged(&self.shape_aabb(k, &b.shapes[k], gap))
-            })
+    /// carried object's, widened by [`ACTIVATION_GAP`].
+    fn swept(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> Vec<Aabb> {
+        let mut out: Vec<Aabb> = a
+            .aabbs
+            .iter()
+            .zip(&b.aabbs)
+            .map(|(x, y)| widen(x.merged(y), ACTIVATION_GAP))
             .collect();
         if let Some(g) = grip {
-            out.push(widen(self.object_aabb(g.object), gap));
+            out.push(widen(self.object_aabb(g.object), ACTIVATION_GAP));
         }
         out
     }
 
     /// Puts into the world every object the arm, the carried object or a moving object
-    /// comes within [`ACTIVATION_GAP`] of in the step from `a` to `b`.
-    fn activate(&mut self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) {
-        let arm = self.swept(a, b, grip, ACTIVATION_GAP);
+    /// comes within [`ACTIVATION_GAP`] of in a step: `arm`, from [`Spatial::swept`].
+    fn activate(&mut self, arm: &[Aabb]) {
         let n = self.objects.len();
         // An object entering can bring others in: repeat until nothing changes.
         let mut changed = true;
@@ -581,9 +622,8 @@ impl Spatial {
     }
 
     /// Whether the arm (or the carried object) comes within [`ACTIVATION_GAP`] of any
-    /// object in the step from `a` to `b`.
-    fn anything_near(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> bool {
-        let arm = self.swept(a, b, grip, ACTIVATION_GAP);
+    /// object in a step: `arm`, from [`Spatial::swept`].
+    fn anything_near(&self, arm: &[Aabb], grip: Option<Grip>) -> bool {
         (0..self.objects.len()).any(|i| {
             !self.out[i]
                 && grip.is_none_or(|g| g.object != i)
@@ -591,31 +631,26 @@ impl Spatial {
         })
     }
 
-    /// How far arm shapes travel from `a` to `b`, the largest over shapes (m).
+    /// How far arm shapes travel from `a` to `b`, as a fraction of each one's allowance, the
+    /// largest over shapes.
     fn travel(&self, a: &ArmPose, b: &ArmPose) -> f64 {
         self.shapes
             .iter()
             .enumerate()
-            .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound))
+            .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound) / s.max_travel)
             .fold(0.0, f64::max)
     }
 
     /// Substeps the step from `a` to `b` needs so that no shape travels more than its
     /// allowance within one.
     fn substeps(&self, a: &ArmPose, b: &ArmPose) -> usize {
-        let worst = self
-            .shapes
-            .iter()
-            .enumerate()
-            .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound) / s.max_travel)
-            .fold(0.0, f64::max);
-        (worst.ceil() as usize).clamp(1, MAX_SUBSTEPS)
+        (self.travel(a, b).ceil() as usize).clamp(1, MAX_SUBSTEPS)
     }
 
     /// Records each new touching (shape's link, object, segment) of the last step at time
     /// `t`, and the deepest arm-object overlap.
     fn record_contacts(
-        &self,
+        &mut self,
         timing: &ActionTiming,
         starts: &[f64],
         t: f64,
@@ -628,9 +663,24 @@ impl Spatial {
                 self.world.colliders[pair.collider1].user_data,
                 self.world.colliders[pair.collider2].user_data,
             );
+            let index = |d: u128| d as u64 as usize;
+            // (the arm shape, or None for the picked object; the other object)
             let (shape, object) = match (a >> 64, b >> 64) {
-                (ROLE_SHAPE, ROLE_OBJECT) => (a as u64 as usize, b as u64 as usize),
-                (ROLE_OBJECT, ROLE_SHAPE) => (b as u64 as usize, a as u64 as usize),
+                (ROLE_SHAPE, ROLE_OBJECT) => (Some(index(a)), index(b)),
+                (ROLE_OBJECT, ROLE_SHAPE) => (Some(index(b)), index(a)),
+                (ROLE_OBJECT, ROLE_OBJECT) => {
+                    let (i, j) = (index(a), index(b));
+                    if !touching(pair) {
+                        continue;
+                    }
+                    self.disturbed[i] = true;
+                    self.disturbed[j] = true;
+                    match self.picked {
+                        Some(p) if p == i => (None, j),
+                        Some(p) if p == j => (None, i),
+                        _ => continue,
+                    }
+                }
                 _ => continue,
             };
             let Some((_, deepest)) = pair.find_deepest_contact() else {
@@ -639,24 +689,64 @@ impl Spatial {
             if deepest.dist > TOUCH {
                 continue;
             }
-            report.max_penetration = report.max_penetration.max(-deepest.dist as f64);
-            let link = &self.shapes[shape].link;
+            self.disturbed[object] = true;
+            let link = match shape {
+                Some(k) => {
+                    report.max_penetration = report.max_penetration.max(-deepest.dist as f64);
+                    self.shapes[k].link.clone()
+                }
+                None => PICKED_LINK.into(),
+            };
             // Links with several shapes are reported once per object and segment.
             let key = (
-                self.shapes.iter().position(|s| &s.link == link).expect("a link"),
+                shape.map_or(usize::MAX, |k| {
+                    self.shapes.iter().position(|s| s.link == link).unwrap_or(k)
+                }),
                 object,
                 segment,
             );
             if !seen.contains(&key) {
                 seen.push(key);
                 report.contacts.push(ArmContact {
-                    link: link.clone(),
+                    link,
                     object,
                     segment,
                     motion: timing.segments[segment].motion,
                     time: t.max(starts[segment]),
                 });
             }
+        }
+    }
+
+    /// Takes out of the world, standing where it is, each object at rest and upright that
+    /// neither the arm (`arm`, from [`Spatial::swept`]) nor anything moving comes within
+    /// [`ACTIVATION_GAP`] of; never `keep` (the picked object, which ignores the arm).
+    fn deactivate(&mut self, arm: &[Aabb], keep: Option<usize>) {
+        let n = self.objects.len();
+        let mut moving = Vec::new();
+        for m in 0..n {
+            if let Some(h) = self.objects[m] {
+                let body = &self.world.bodies[h];
+                if !body.is_dynamic() || !is_at_rest(body, self.radius) {
+                    moving.push(widen(self.object_aabb(m), ACTIVATION_GAP));
+                }
+            }
+        }
+        for i in 0..n {
+            let Some(h) = self.objects[i] else { continue };
+            let body = &self.world.bodies[h];
+            let upright = (body.rotation() * Vector::Z).z > UPRIGHT;
+            if keep == Some(i) || !body.is_dynamic() || !is_at_rest(body, self.radius) || !upright {
+                continue;
+            }
+            let bi = self.object_aabb(i);
+            if arm.iter().chain(&moving).any(|x| x.intersects(&bi)) {
+                continue;
+            }
+            let c = body.translation();
+            self.rest[i] = [c.x as f64, c.y as f64];
+            self.world.remove_body_with_colliders(h, true);
+            self.objects[i] = None;
         }
     }
 
@@ -692,8 +782,14 @@ impl Spatial {
 fn interpolate(a: &ArmPose, b: &ArmPose, f: f64) -> ArmPose {
     let lerp = |p: &Isometry3<f64>, q: &Isometry3<f64>| p.lerp_slerp(q, f);
     ArmPose {
-        shapes: a.shapes.iter().zip(&b.shapes).map(|(p, q)| lerp(p, q)).collect(),
+        shapes: a
+            .shapes
+            .iter()
+            .zip(&b.shapes)
+            .map(|(p, q)| lerp(p, q))
+            .collect(),
         tool: lerp(&a.tool, &b.tool),
+        aabbs: Vec::new(),
     }
 }
 
@@ -709,6 +805,44 @@ fn speed_of(body: &RigidBody, r: f64) -> f64 {
 
 fn is_at_rest(body: &RigidBody, r: f64) -> bool {
     speed_of(body, r) < QUIET_SPEED
+}
+
+/// The world AABB of `geometry` at `pose`, in closed form.
+fn aabb_of(geometry: &Geometry, pose: &Isometry3<f64>) -> Aabb {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let half: [f64; 3] = match *geometry {
+        Geometry::Box { half } => {
+            std::array::from_fn(|i| (0..3).map(|j| m[(i, j)].abs() * half[j]).sum())
+        }
+        // Along z (URDF): the axis's i-th component a gives h |a| + r sqrt(1 - a^2) for a
+        // cylinder, h |a| + r for a capsule.
+        Geometry::Cylinder {
+            radius,
+            half_length,
+        } => std::array::from_fn(|i| {
+            let a = m[(i, 2)].clamp(-1.0, 1.0);
+            half_length * a.abs() + radius * (1.0 - a * a).sqrt()
+        }),
+        Geometry::Capsule {
+            radius,
+            half_length,
+        } => std::array::from_fn(|i| half_length * m[(i, 2)].abs() + radius),
+        Geometry::Sphere { radius } => [radius; 3],
+    };
+    let c = pose.translation.vector;
+    Aabb::new(
+        Vector::new(
+            (c.x - half[0]) as f32,
+            (c.y - half[1]) as f32,
+            (c.z - half[2]) as f32,
+        ),
+        Vector::new(
+            (c.x + half[0]) as f32,
+            (c.y + half[1]) as f32,
+            (c.z + half[2]) as f32,
+        ),
+    )
 }
 
 fn widen(b: Aabb, gap: f64) -> Aabb {
