@@ -15,7 +15,7 @@ from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, config_dict, load_config
 from forearm_push.envs.sort import ForearmPushSortEnv, check_options, stream_seed
 
-TERMINATIONS = np.array([None, "success", "fallen", "stuck"], dtype=object)
+TERMINATIONS = np.array([None, "success", "fallen", "stuck", "toppled"], dtype=object)
 
 INFO_KEYS = (
     "termination",
@@ -191,6 +191,10 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
             infos[key] = raw[key]
             # An autoreset env reports its reset's info, the keys of RESET_INFO_KEYS.
             infos[f"_{key}"] = every if key in RESET_INFO_KEYS else stepped
+        # The 3D execution's contact counts (physics.execution = "3d"; zeros under "2d").
+        for key in ("n_contacts", "n_contacts_outside_sweep"):
+            infos[key] = raw[key]
+            infos[f"_{key}"] = stepped
         return batch_obs(self._batch, self.obs_mode), rewards, terminated, truncated, infos
 
     def __getstate__(self) -> NoReturn:

@@ -111,7 +111,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     1. Termination: every object is inside its goal region (``info["is_success"]``).
     2. Termination: an object left the table (``info["termination"] == "fallen"``).
     3. Termination: objects remain unsorted but no action is valid (``"stuck"``).
-    4. Truncation: ``task.max_steps`` steps (default 40). The env truncates by itself, so
+    4. Termination (``physics.execution = "3d"`` only): an object ended tipped over
+       (``"toppled"``).
+    5. Truncation: ``task.max_steps`` steps (default 40). The env truncates by itself, so
        ``gym.make`` adds no ``TimeLimit`` and ``gym.make(id, max_steps=K)`` runs K steps;
        ``spec.max_episode_steps`` reports ``task.max_steps``. A ``max_episode_steps`` given
        to ``gym.make`` adds a ``TimeLimit``, which can only shorten episodes.
@@ -131,12 +133,21 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     | render_mode | "rgb_array", "human", None | None | top-down frames; human needs pygame |
     | **overrides | any                     |         | ``key`` or ``section.key`` = value       |
 
+    ``execution="3d"`` (``physics.execution``, default ``"2d"``) executes each step with the
+    arm's URDF collision shapes along its joint trajectory in rapier3d, the objects
+    cylinders of ``scene.object_height`` on a table; the observation is that outcome, while
+    ``predict()`` and the planners keep the 2D model. ``[physics3d]`` holds its
+    ``time_step``, ``solver_substeps`` and ``topple_angle`` (degrees).
+
     A keyword that names no config key raises ``forearm_push.UnexpectedKeywordError``, a
     ``TypeError`` (as for any unexpected keyword argument) and a ``ConfigError``.
 
     ``info`` holds ``duration``, ``elapsed``, ``action_kind``, ``action_object``,
     ``action_valid``, ``objects_moved`` (and the indices ``moved``), ``sorted``,
-    ``is_success``, ``termination`` and, for an invalid action, ``invalid_reason``.
+    ``is_success``, ``termination`` and, for an invalid action, ``invalid_reason``. A step
+    executed in 3D adds ``contacts`` (dicts of ``link``, ``object``, ``motion``,
+    ``segment``, ``time``; a pick's carried object is the link ``"picked_object"``),
+    ``contacts_outside_sweep``, ``toppled``, ``fallen`` and ``missed_grasp``.
 
     On the unwrapped env: ``predict(action)`` (the outcome without changing anything),
     ``get_state()`` / ``set_state(state)`` (the whole state, generator included; snapshots

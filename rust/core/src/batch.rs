@@ -7,6 +7,7 @@
 //! other envs have stepped.
 
 use crate::render::{RenderError, Renderer};
+use crate::robot::timing::Motion;
 use crate::task::{ActionKind, Model, Status, Task, TaskError, TaskState};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -109,6 +110,10 @@ pub struct Buffers {
     /// Episode status after the step: 0 running, 1 success, 2 fallen, 3 stuck, 4 toppled (and 0 for
     /// an episode cut by the step limit).
     pub status: Vec<u8>,
+    /// Contacts (link, object, motion) the 3D execution saw (0 under the 2D one).
+    pub contacts: Vec<u32>,
+    /// Of those, the ones outside the sweep (every one of a pick).
+    pub contacts_outside_sweep: Vec<u32>,
     /// SameStep only: the observation that ended the episode, `n_envs x obs_len` (rows of
     /// envs that did not finish are left as they were).
     pub final_obs: Vec<f32>,
@@ -206,6 +211,8 @@ impl Batch {
             sorted: vec![0; n_envs],
             is_success: vec![false; n_envs],
             status: vec![0; n_envs],
+            contacts: vec![0; n_envs],
+            contacts_outside_sweep: vec![0; n_envs],
             final_obs: vec![0.0; n_envs * obs_len],
         };
         Ok(Batch {
@@ -464,6 +471,8 @@ impl Batch {
             b.sorted[i] = s.sorted;
             b.is_success[i] = s.is_success;
             b.status[i] = s.status;
+            b.contacts[i] = s.contacts;
+            b.contacts_outside_sweep[i] = s.contacts_outside_sweep;
         }
         Ok(())
     }
@@ -501,6 +510,8 @@ struct Scalars {
     sorted: u32,
     is_success: bool,
     status: u8,
+    contacts: u32,
+    contacts_outside_sweep: u32,
 }
 
 fn step_one(
@@ -531,6 +542,8 @@ fn step_one(
             sorted: task.sorted_count() as u32,
             is_success: false,
             status: 0,
+            contacts: 0,
+            contacts_outside_sweep: 0,
         });
     }
     let r = task.step(action)?;
@@ -555,6 +568,17 @@ fn step_one(
             Status::Stuck => 3,
             Status::Toppled => 4,
         },
+        contacts: r
+            .outcome
+            .report
+            .as_ref()
+            .map_or(0, |x| x.contacts.len() as u32),
+        contacts_outside_sweep: r.outcome.report.as_ref().map_or(0, |x| {
+            x.contacts
+                .iter()
+                .filter(|c| c.motion != Motion::Sweep)
+                .count() as u32
+        }),
     };
     let finished = terminated || r.truncated;
     let mut painter = row.painter;

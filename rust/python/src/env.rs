@@ -5,7 +5,7 @@ use crate::conv;
 use crate::errors::{guard, Poison, SceneError, ToPyErr};
 use forearm_push_core::config::Config;
 use forearm_push_core::render::Renderer;
-use forearm_push_core::robot::timing::Timing;
+use forearm_push_core::robot::timing::{Motion, Timing};
 use forearm_push_core::robot::Ur5;
 use forearm_push_core::scene::{Color, Scene};
 use forearm_push_core::task::{ActionKind, Model, Outcome, Plan, Status, Task, TaskState};
@@ -118,6 +118,29 @@ pub fn outcome_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, Py
             d.set_item("sweep_end", PyArray1::from_slice(py, &sweep.end))?;
         }
         Err(reason) => d.set_item("invalid_reason", reason.to_string())?,
+    }
+    if let Some(r) = &o.report {
+        // What the 3D execution saw: each (link, object, motion) contact, those outside the
+        // sweep apart, and the objects that toppled or fell.
+        let contacts = pyo3::types::PyList::empty(py);
+        let outside = pyo3::types::PyList::empty(py);
+        for c in &r.contacts {
+            let e = PyDict::new(py);
+            e.set_item("link", &*c.link)?;
+            e.set_item("object", c.object)?;
+            e.set_item("motion", format!("{:?}", c.motion).to_lowercase())?;
+            e.set_item("segment", c.segment)?;
+            e.set_item("time", c.time)?;
+            if c.motion != Motion::Sweep {
+                outside.append(&e)?;
+            }
+            contacts.append(e)?;
+        }
+        d.set_item("contacts", contacts)?;
+        d.set_item("contacts_outside_sweep", outside)?;
+        d.set_item("toppled", r.toppled.clone())?;
+        d.set_item("fallen", r.fallen.clone())?;
+        d.set_item("missed_grasp", r.missed_grasp)?;
     }
     Ok(d)
 }

@@ -231,6 +231,11 @@ impl PyBatch {
         d.set_item("is_success", PyArray1::from_slice(py, &b.is_success))?;
         d.set_item("reset", PyArray1::from_slice(py, &b.reset))?;
         d.set_item("status", PyArray1::from_slice(py, &b.status))?;
+        d.set_item("n_contacts", PyArray1::from_slice(py, &b.contacts))?;
+        d.set_item(
+            "n_contacts_outside_sweep",
+            PyArray1::from_slice(py, &b.contacts_outside_sweep),
+        )?;
         Ok(d)
     }
 }
