@@ -24,9 +24,15 @@
 //! Only stretches where something can happen are simulated:
 //! * an object is out of the world, standing where it is, until a link's swept AABB (or a
 //!   moving object's, or the carried object's) comes within [`ACTIVATION_GAP`] of its AABB;
+//! * an upright object at rest that neither the arm nor anything moving is within
+//!   [`ACTIVATION_GAP`] of leaves the world, standing where it is;
 //! * while every object in the world is at rest and every link (and the carried object) is
 //!   more than [`ACTIVATION_GAP`] from every object, time runs on without physics, and the
 //!   kinematic bodies are teleported to where the trajectory is when physics resumes.
+//!
+//! An object that touched nothing but the table keeps its exact centre: a resting
+//! cylinder's table contact drifts it by tenths of a millimetre over seconds, solver noise
+//! that would otherwise count as a move.
 //!
 //! # No tunnelling
 //!
