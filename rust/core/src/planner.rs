@@ -138,7 +138,8 @@ impl Planner {
         Ok(Planner {
             kind,
             seed,
-            task: Task::new(model),
+            // Lookahead steps this task: they predict in 2D, as the planners always do.
+            task: Task::planar(model),
         })
     }
 

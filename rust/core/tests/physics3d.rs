@@ -323,3 +323,26 @@ fn batched_3d_rollouts_are_bit_identical_whatever_the_thread_count() {
         }
     }
 }
+
+#[test]
+fn the_planners_predict_in_2d_under_3d_execution() {
+    use forearm_push_core::planner::{Planner, PlannerKind};
+    // Lookahead steps its own task: under "3d" it must still predict with the 2D model, so
+    // it decides as it does under "2d".
+    let kind = PlannerKind::Lookahead { depth: 2, beam: 3 };
+    let mut three = Planner::new(model(""), kind, 0).unwrap();
+    let config = Config::default();
+    let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
+    let mut two = Planner::new(Arc::new(Model { config, timing }), kind, 0).unwrap();
+    let mut task = Task::new(model(""));
+    for seed in 0..4 {
+        task.reset(Some(seed)).unwrap();
+        let mut obs = vec![0.0f32; task.obs_len()];
+        task.write_obs(&mut obs);
+        assert_eq!(
+            three.decide(&obs).unwrap(),
+            two.decide(&obs).unwrap(),
+            "seed {seed}"
+        );
+    }
+}

@@ -180,11 +180,22 @@ pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
 const RESET_ATTEMPTS: usize = 100;
 
 impl Task {
-    /// A task with an empty table; call [`Task::reset`] before stepping.
+    /// A task with an empty table; call [`Task::reset`] before stepping. Its steps execute
+    /// with the engine `physics.execution` names.
     pub fn new(model: Arc<Model>) -> Task {
+        let spatial = model.config.physics.execution == ExecutionMode::Spatial;
+        Task::with_engine(model, spatial)
+    }
+
+    /// A task whose steps execute with the 2D model whatever `physics.execution` says: the
+    /// planners' lookahead, which predicts as the paper's planner did.
+    pub fn planar(model: Arc<Model>) -> Task {
+        Task::with_engine(model, false)
+    }
+
+    fn with_engine(model: Arc<Model>, spatial: bool) -> Task {
         let planar = Planar::new(&model.config);
-        let spatial = (model.config.physics.execution == ExecutionMode::Spatial)
-            .then(|| Box::new(Spatial::new(&model.config, model.timing.robot())));
+        let spatial = spatial.then(|| Box::new(Spatial::new(&model.config, model.timing.robot())));
         let state = TaskState {
             scene: Scene {
                 positions: Vec::new(),
