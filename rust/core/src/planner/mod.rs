@@ -158,7 +158,8 @@ impl Planner {
         Ok(Planner {
             kind,
             seed,
-            task: Task::new(model),
+            // Lookahead and MCTS step this task: they predict in 2D, as the planners always do.
+            task: Task::planar(model),
             evaluator,
         })
     }

@@ -114,9 +114,9 @@ impl Geometry {
         }
     }
 
-    /// The rotation from parry's frame of this shape to the URDF's (parry's cylinders run
-    /// along y).
-    fn parry_frame(&self) -> UnitQuaternion<f64> {
+    /// The rotation from parry's frame of this shape to the URDF's (parry's and rapier's
+    /// cylinders run along y).
+    pub fn to_parry(&self) -> UnitQuaternion<f64> {
         match self {
             // Turns parry's y onto the URDF's z.
             Geometry::Cylinder { .. } => {
@@ -468,7 +468,7 @@ impl LinkShape {
             joint,
             offset,
             geometry,
-            to_parry: geometry.parry_frame(),
+            to_parry: geometry.to_parry(),
             capsule: geometry.enclosing_capsule(),
             bound: geometry.bounding_radius(),
         }
