@@ -180,14 +180,12 @@ impl Search<'_> {
     /// A node for the task's current (running) state, `spent` seconds from the root, with
     /// its valid actions, priors and estimate of the time left.
     fn open(&mut self, spent: f64) -> (usize, f64) {
-        let task = &mut self.planner.task;
-        let mut actions: Vec<usize> = (0..task.n_actions())
-            .filter(|&a| {
-                let a = task.decode(a as i64).expect("in range");
-                task.plan(a).is_ok()
-            })
-            .collect();
+        let valid = self
+            .planner
+            .valid_actions(&[ActionKind::Pick, ActionKind::Push]);
+        let mut actions: Vec<usize> = valid.into_iter().map(|a| self.planner.index(a)).collect();
         actions.shuffle(&mut self.rng);
+        let task = &mut self.planner.task;
         let mut priors = vec![0.0; actions.len()];
         let value = self.evaluator.evaluate(task, &actions, &mut priors);
         normalise(&mut priors);
