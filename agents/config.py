@@ -4,6 +4,7 @@ trains, so a typo or a wrong type fails at once naming the key."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import tomllib
 import types
@@ -14,9 +15,15 @@ from typing import Any
 from agents.algorithms import RLLIB_ALGORITHMS, hyperparameters_of
 from forearm_push import ConfigError
 from forearm_push.config import load_config
+from forearm_push.policies import MAX_SIMULATIONS
 
 ALGORITHMS = ("maskable_ppo", "ppo", "dqn", *RLLIB_ALGORITHMS)
 NETWORKS = ("mlp", "slot_attention")
+TEACHERS = ("lookahead", "mcts")
+# DAgger iteration k collects from seeds seed + SEED_STRIDE (k + 1) + env index: at most
+# MAX_ITERATIONS of them stay below the periodic evaluation's and agents.evaluate's seeds.
+MAX_ITERATIONS = 50
+SEED_STRIDE = 10_000
 
 
 class TrainConfigError(ValueError):
@@ -67,6 +74,30 @@ class Rllib:
 
 
 @dataclass
+class Distill:
+    """``[distill]``: DAgger distillation of a planner into the policy before the MaskablePPO
+    fine-tuning (``agents.distill``); ``iterations = 0`` trains by RL alone."""
+
+    iterations: int = 0
+    teacher: str = "lookahead"
+    # The teacher's budget: the lookahead's depth and beam, MCTS's simulations.
+    depth: int = 2
+    beam: int = 3
+    simulations: int = 100
+    # Labelled states collected per iteration, over all envs.
+    states: int = 4000
+    # The share of envs that execute the teacher's action at iteration k is beta_decay ** k
+    # (all of them at k = 0), the others the student's.
+    beta_decay: float = 0.5
+    # Passes over the aggregated data after each iteration, in minibatches of batch_size.
+    epochs: int = 4
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    # Weight of the value regression (on the normalised discounted returns) in the loss.
+    vf_coef: float = 0.5
+
+
+@dataclass
 class TrainConfig:
     """A whole training run."""
 
@@ -84,6 +115,7 @@ class TrainConfig:
     normalize: Normalize = field(default_factory=Normalize)
     eval: Eval = field(default_factory=Eval)
     rllib: Rllib = field(default_factory=Rllib)
+    distill: Distill = field(default_factory=Distill)
     hyperparameters: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -102,7 +134,10 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """Build and validate; raises :class:`TrainConfigError` naming the first bad key."""
-        sections = {"policy": Policy, "normalize": Normalize, "eval": Eval, "rllib": Rllib}
+        sections = {
+            "policy": Policy, "normalize": Normalize, "eval": Eval, "rllib": Rllib,
+            "distill": Distill,
+        }  # fmt: skip
         values = _fields(cls, {k: v for k, v in data.items() if k not in sections}, "")
         for name, section in sections.items():
             raw = data.get(name, {})
@@ -122,8 +157,14 @@ class TrainConfig:
         against what they feed."""
         if self.algorithm not in ALGORITHMS:
             raise TrainConfigError(f"algorithm: {self.algorithm!r} is not one of {ALGORITHMS}")
+        # A distilled policy may ship without fine-tuning.
+        if self.total_timesteps < (0 if self.distill.iterations else 1):
+            raise TrainConfigError(
+                f"total_timesteps: must be at least 1 (0 with [distill]), "
+                f"got {self.total_timesteps}"
+            )
         positive = {
-            "n_envs": self.n_envs, "total_timesteps": self.total_timesteps,
+            "n_envs": self.n_envs,
             "torch_threads": self.torch_threads, "checkpoint_freq": self.checkpoint_freq,
             "eval.freq": self.eval.freq, "eval.episodes": self.eval.episodes,
             "eval.n_envs": self.eval.n_envs, "policy.embed_dim": self.policy.embed_dim,
@@ -145,6 +186,7 @@ class TrainConfig:
             )
         if self.algorithm in RLLIB_ALGORITHMS:
             self._check_rllib()
+        self._check_distill()
         if self.policy.network == "slot_attention":
             if self.algorithm not in ("maskable_ppo", *RLLIB_ALGORITHMS):
                 raise TrainConfigError(
@@ -182,6 +224,47 @@ class TrainConfig:
             raise TrainConfigError(
                 "normalize: RLlib runs normalise nothing (rllib.reward_scale scales the "
                 "rewards); set normalize.observations and normalize.rewards to false"
+            )
+
+    def _check_distill(self) -> None:
+        d = self.distill
+        if not 0 <= d.iterations <= MAX_ITERATIONS:
+            raise TrainConfigError(
+                f"distill.iterations: must be in [0, {MAX_ITERATIONS}], got {d.iterations}"
+            )
+        if d.iterations and self.algorithm != "maskable_ppo":
+            raise TrainConfigError(
+                f"distill: a distilled policy is fine-tuned by 'maskable_ppo', "
+                f"not {self.algorithm!r}"
+            )
+        if d.iterations and self.normalize.observations:
+            raise TrainConfigError(
+                "normalize.observations: the teacher labels the raw observations the student "
+                "learns from; set it to false with [distill]"
+            )
+        if d.teacher not in TEACHERS:
+            raise TrainConfigError(f"distill.teacher: {d.teacher!r} is not one of {TEACHERS}")
+        positive = {
+            "distill.depth": d.depth, "distill.beam": d.beam,
+            "distill.simulations": d.simulations, "distill.states": d.states,
+            "distill.epochs": d.epochs, "distill.batch_size": d.batch_size,
+        }  # fmt: skip
+        for key, value in positive.items():
+            if value < 1:
+                raise TrainConfigError(f"{key}: must be at least 1, got {value}")
+        if d.simulations > MAX_SIMULATIONS:
+            raise TrainConfigError(
+                f"distill.simulations: must be at most {MAX_SIMULATIONS}, got {d.simulations}"
+            )
+        if not 0 <= d.beta_decay <= 1:
+            raise TrainConfigError(f"distill.beta_decay: must be in [0, 1], got {d.beta_decay}")
+        if not (math.isfinite(d.learning_rate) and d.learning_rate > 0):
+            raise TrainConfigError(
+                f"distill.learning_rate: must be a finite number > 0, got {d.learning_rate}"
+            )
+        if not (math.isfinite(d.vf_coef) and d.vf_coef >= 0):
+            raise TrainConfigError(
+                f"distill.vf_coef: must be a finite number >= 0, got {d.vf_coef}"
             )
 
     def _check_hyperparameters(self) -> None:

@@ -6,8 +6,9 @@
 Scene k with n objects comes from seed ``seed + 1000 n + k`` for every method, as in
 ``forearm-push experiment``, and the output is the experiment's: a table, ``episodes.csv``,
 ``results.csv``, ``results.json`` and ``completion_time.png``. The default seed is far from
-the training and periodic-evaluation seeds. Agents run on the env config they were trained
-with; the planners on the first agent's.
+the training and periodic-evaluation seeds. The policies are the experiment's and MCTS (100
+simulations). Agents run on the env config they were trained with; the planners on the
+first agent's.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ from forearm_push.config import config_dict, load_config
 from forearm_push.sb3 import SortVecEnv
 
 SEED = 2_000_000
+#: The shipped policies agents are compared with: the experiment's and MCTS.
+METHODS = (*experiment.METHODS, "mcts")
 
 
 class AgentPolicy:
@@ -136,9 +139,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--n-min", type=int, default=3)
     parser.add_argument("--n-max", type=int, default=10)
     parser.add_argument("--seed", type=int, default=SEED, help="seed of scene 0 (held out)")
-    parser.add_argument(
-        "--methods", nargs="*", default=list(experiment.METHODS), help="shipped policies"
-    )
+    parser.add_argument("--methods", nargs="*", default=list(METHODS), help="shipped policies")
     parser.add_argument("--workers", type=int, default=0, help="processes for the planners")
     parser.add_argument("--out", default="results/evaluate")
     parser.add_argument("--no-progress", action="store_true")

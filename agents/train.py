@@ -3,12 +3,15 @@
     python -m agents.train configs/train/maskable_ppo.toml [--total-timesteps N] [--seed S]
         [--out DIR] [--resume results/train/maskable_ppo/checkpoints/model_100000_steps.zip]
     python -m agents.train configs/train/rllib_ppo.toml [--address auto]   # agents.rllib_train
+    python -m agents.train configs/train/distill.toml   # [distill]: agents.distill, then PPO
 
 MaskablePPO trains on the Rust batch (``forearm_push.sb3.SortVecEnv``) with the action masks;
 PPO and DQN train on the same batch without them, so a masked action is executed as invalid
 (no change, ``task.invalid_action_penalty`` seconds). ``out`` receives ``model.zip`` (and
 ``vecnormalize.pkl`` when normalising), ``train.json`` (the config as run), ``checkpoints/``,
-``eval/`` (evaluations on held-out seeds, best model) and ``tb/`` (TensorBoard).
+``eval/`` (evaluations on held-out seeds, best model) and ``tb/`` (TensorBoard). A recipe
+with a ``[distill]`` table first distils a planner into the policy (``agents.distill``);
+``--resume`` then continues its MaskablePPO fine-tuning from a checkpoint.
 """
 
 from __future__ import annotations
@@ -189,6 +192,12 @@ def main(argv: list[str] | None = None) -> None:
 
         path = rllib_train.train(config, args.resume, args.address, not args.no_progress)
         print(f"saved {path}")
+        return
+    if config.distill.iterations and args.resume is None:
+        from agents import distill
+
+        distill.distill(config, progress=not args.no_progress)
+        print(f"saved {Path(config.out) / MODEL}")
         return
     train(config, args.resume, progress=not args.no_progress)
     print(f"saved {Path(config.out) / MODEL}")

@@ -1,0 +1,162 @@
+"""The distillation recipe (agents.distill): it runs end to end and its run evaluates; the
+labels are the teacher's decisions; it is deterministic; the value targets are the observed
+discounted returns; a bad [distill] key fails before anything trains."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from sb3_contrib import MaskablePPO
+
+from agents.config import TrainConfig, TrainConfigError
+from agents.distill import DATASET, DISTILLED, LOG, Rollout, distill, teacher_of, value_targets
+from agents.evaluate import AgentPolicy, evaluate
+from agents.train import main
+from forearm_push import experiment
+from forearm_push.sb3 import SortVecEnv
+
+RECIPE = Path(__file__).parent.parent / "configs" / "train" / "distill.toml"
+
+
+def tiny_data(out: Path, **changes: Any) -> dict[str, Any]:
+    """The shipped recipe cut to 2 DAgger iterations of 96 states on 4 envs of n = 3..5
+    and a fine-tuning of one PPO update."""
+    with open(RECIPE, "rb") as f:
+        data = tomllib.load(f)
+    data.update(n_envs=4, total_timesteps=256, checkpoint_freq=256, out=str(out),
+                tensorboard=False)  # fmt: skip
+    data["env"]["n_objects"] = [3, 5]
+    data["eval"].update(freq=256, episodes=2, n_envs=2)
+    data["distill"].update(iterations=2, states=96, epochs=2, batch_size=32)
+    data["hyperparameters"].update(batch_size=64)
+    data.update(changes)
+    return data
+
+
+def tiny(out: Path, **changes: Any) -> TrainConfig:
+    return TrainConfig.from_dict(tiny_data(out, **changes))
+
+
+def test_the_recipe_runs_end_to_end_and_its_run_evaluates(tmp_path: Path) -> None:
+    config = tiny(tmp_path / "run")
+    model = distill(config, progress=False)
+    run = Path(config.out)
+    assert model.num_timesteps >= 256, "the fine-tuning ran"
+    for d in (run, run / DISTILLED):
+        assert {"model.zip", "train.json", "vecnormalize.pkl"} <= {p.name for p in d.iterdir()}
+    log = json.loads((run / LOG).read_text())
+    assert [e["states"] for e in log["iterations"]] == [96, 96]
+    assert all(0 <= e["agreement_after"] <= 1 for e in log["iterations"])
+
+    agent = AgentPolicy(run)
+    env = SortVecEnv(8, config.env)
+    env.seed(11)
+    obs = env.reset()
+    masks = env.action_masks()
+    actions, _ = agent.predict(obs, action_masks=masks)
+    assert masks[np.arange(8), actions].all(), "only valid actions"
+
+    settings = experiment.Settings(
+        n_min=3, n_max=4, scenes=2, seed=321, methods=["greedy"], workers=1,
+        out=str(tmp_path / "eval"),
+    )  # fmt: skip
+    rows = json.loads(evaluate([run], settings, progress=False)["json"].read_text())["rows"]
+    mine = [r for r in rows if r["method"] == "run"]
+    assert len(mine) == 2 and all(r["invalid_mean"] == 0 for r in mine)
+
+
+def test_the_labels_are_the_teachers_decisions(tmp_path: Path) -> None:
+    config = tiny(tmp_path / "run", total_timesteps=0)
+    distill(config, progress=False)
+    data = np.load(Path(config.out) / DATASET)
+    assert len(data["labels"]) == 192
+    assert set(data["iteration"]) == {0, 1}
+    teacher = teacher_of(config)
+    labels, _ = teacher.predict(data["obs"])
+    np.testing.assert_array_equal(data["labels"], labels)
+    for i in range(0, 192, 37):
+        assert data["labels"][i] == teacher.predict(data["obs"][i])[0]
+    assert data["masks"][np.arange(192), data["labels"]].all(), "the teacher's actions are valid"
+
+
+def test_two_runs_of_the_recipe_give_identical_weights(tmp_path: Path) -> None:
+    weights = []
+    for threads in (1, 2):
+        config = tiny(tmp_path / str(threads), threads=threads)
+        distill(config, progress=False)
+        model = MaskablePPO.load(Path(config.out) / "model.zip", device="cpu")
+        weights.append(model.policy.state_dict())
+    for key, value in weights[0].items():
+        torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0, msg=key)
+
+
+def test_value_targets_are_the_discounted_returns_of_terminated_episodes() -> None:
+    # Env 0: an episode of two steps, then one cut by the step limit. Env 1: one step,
+    # then an episode still running at the end of the rollout.
+    rewards = np.array([[-1.0, -2.0], [-3.0, -4.0], [-5.0, -6.0]])
+    dones = np.array([[False, True], [True, False], [True, False]])
+    truncated = np.array([[False, False], [False, False], [True, False]])
+    rollout = Rollout(
+        obs=np.zeros((3, 2, 1), np.float32), masks=np.ones((3, 2, 1), bool),
+        labels=np.zeros((3, 2), np.int64), rewards=rewards, dones=dones, truncated=truncated,
+        episode_seconds=[],
+    )  # fmt: skip
+    targets, known = value_targets(rollout, SortVecEnv(2), gamma=0.5)
+    np.testing.assert_allclose(targets[:, 0], [-1 - 0.5 * 3, -3, -5])
+    np.testing.assert_array_equal(known, [[True, True], [True, False], [False, False]])
+    assert targets[0, 1] == -2
+
+
+BAD = [
+    ({"distill": {"teacher": "greedy"}}, "distill.teacher"),
+    ({"distill": {"iterations": 51}}, "distill.iterations"),
+    ({"distill": {"itrations": 2}}, "distill.itrations: unknown key"),
+    ({"distill": {"states": 0}}, "distill.states"),
+    ({"distill": {"simulations": 0}}, "distill.simulations"),
+    ({"distill": {"beam": 0}}, "distill.beam"),
+    ({"distill": {"beta_decay": 1.5}}, "distill.beta_decay"),
+    ({"distill": {"learning_rate": 0.0}}, "distill.learning_rate"),
+    ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
+    ({"distill": {"epochs": "4"}}, "distill.epochs"),
+    ({"distill": []}, "distill: must be a table"),
+    ({"algorithm": "ppo", "policy": {"network": "mlp"}}, "distill: .*'ppo'"),
+    ({"total_timesteps": -1}, "total_timesteps"),
+]
+
+
+@pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
+def test_a_bad_distill_key_fails_before_training(
+    change: dict[str, Any], message: str, tmp_path: Path
+) -> None:
+    data = tiny_data(tmp_path / "never")
+    for key, value in change.items():
+        if isinstance(value, dict):
+            data[key] = {**data.get(key, {}), **value}
+        else:
+            data[key] = value
+    with pytest.raises(TrainConfigError, match=message):
+        TrainConfig.from_dict(data)
+
+
+def test_without_distillation_zero_steps_is_an_error() -> None:
+    data = tiny_data(Path("unused"), total_timesteps=0)
+    data["distill"]["iterations"] = 0
+    with pytest.raises(TrainConfigError, match="total_timesteps"):
+        TrainConfig.from_dict(data)
+
+
+def test_the_train_command_dispatches_and_a_bad_key_writes_nothing(tmp_path: Path) -> None:
+    text = RECIPE.read_text()
+    out = tmp_path / "never"
+    text = text.replace('out = "results/train/distill"', f'out = "{out}"')
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("[distill]", "[distill]\nbeta = 0.5"))
+    with pytest.raises(TrainConfigError, match="distill.beta: unknown key"):
+        main([str(path), "--no-progress"])
+    assert not out.exists(), "nothing was trained or written"
