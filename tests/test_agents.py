@@ -198,17 +198,36 @@ def test_training_is_reproducible_whatever_the_thread_count(tmp_path: Path) -> N
         torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0, msg=key)
 
 
-def test_the_shipped_agent_loads_and_beats_pick_and_place() -> None:
-    agent = AgentPolicy(Path(__file__).parent.parent / "agents" / "trained" / "maskable_ppo")
+SHIPPED = Path(__file__).parent.parent / "agents" / "trained"
+
+
+# Neither shipped agent beats greedy at n = 3 on these scenes (greedy 20.68 s, maskable_ppo
+# 20.69 s, distilled 22.66 s: see the README), so beating greedy is asserted at n = 6 and 10.
+BEATS_GREEDY_AT = (6, 10)
+
+
+@pytest.mark.parametrize("name", ["maskable_ppo", "distilled"])
+def test_a_shipped_agent_loads_takes_only_valid_actions_and_beats_greedy(name: str) -> None:
+    agent = AgentPolicy(SHIPPED / name)
+    # Held out: training, periodic evaluation and agents.evaluate use other seeds.
     settings = experiment.Settings(seed=5_000_000, config=agent.config.env)
-    baseline = experiment.make_policy("pick_place", agent.config.env)
+    policies = {
+        "pick_place": experiment.make_policy("pick_place", agent.config.env),
+        "greedy": experiment.make_policy("greedy", agent.config.env),
+        "agent": agent,
+    }
     episodes = [
-        experiment.run_episode(policy, name, n, k, settings)
-        for name, policy in (("pick_place", baseline), ("agent", agent))
+        experiment.run_episode(policy, method, n, k, settings)
+        for method, policy in policies.items()
         for n in (3, 6, 10)
-        for k in range(3)
+        for k in range(4)
     ]
-    rows = experiment.summarise(episodes, ["pick_place", "agent"])
+    rows = experiment.summarise(episodes, list(policies))
     mine = [r for r in rows if r["method"] == "agent"]
+    greedy = {r["n"]: r["time_mean"] for r in rows if r["method"] == "greedy"}
     assert all(r["success_rate"] == 1.0 and r["invalid_mean"] == 0 for r in mine)
     assert all(r["reduction_vs_pick_place"] > 0.1 for r in mine), mine
+    assert all(r["time_mean"] < greedy[r["n"]] for r in mine if r["n"] in BEATS_GREEDY_AT), (
+        mine,
+        greedy,
+    )
