@@ -137,6 +137,22 @@ BAD = [
     ({"seed": -1}, "seed"),
     ({"normalize": {"observations": True}}, "normalize.observations"),
     ({"policy": {"network": "mlp", "net_arch": [True]}}, "policy.net_arch"),
+    ({"distill": {"teacher": "greedy"}}, "distill.teacher"),
+    ({"distill": {"iterations": 51}}, "distill.iterations"),
+    ({"distill": {"itrations": 2}}, "distill.itrations: unknown key"),
+    ({"distill": {"states": 0}}, "distill.states"),
+    ({"distill": {"simulations": 0}}, "distill.simulations"),
+    ({"distill": {"beam": 0}}, "distill.beam"),
+    ({"distill": {"beta_decay": 1.5}}, "distill.beta_decay"),
+    ({"distill": {"learning_rate": 0.0}}, "distill.learning_rate"),
+    ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
+    ({"distill": {"epochs": "4"}}, "distill.epochs"),
+    ({"distill": []}, "distill: must be a table"),
+    (
+        {"algorithm": "ppo", "policy": {"network": "mlp"}, "distill": {"iterations": 2}},
+        "distill: .*'ppo'",
+    ),
+    ({"total_timesteps": -1}, "total_timesteps"),
 ]
 
 
@@ -155,13 +171,19 @@ def test_malformed_training_config_fails_before_training(
         TrainConfig.from_dict(data)
 
 
-def test_the_train_command_fails_on_a_bad_key_before_writing_anything(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("recipe", "table", "key"),
+    [("maskable_ppo", "hyperparameters", "clip_rnage"), ("distill", "distill", "beta")],
+)
+def test_the_train_command_fails_on_a_bad_key_before_writing_anything(
+    recipe: str, table: str, key: str, tmp_path: Path
+) -> None:
     out = tmp_path / "never"
-    text = (CONFIGS / "maskable_ppo.toml").read_text()
-    text = text.replace('out = "results/train/maskable_ppo"', f'out = "{out}"')
+    text = (CONFIGS / f"{recipe}.toml").read_text()
+    text = text.replace(f'out = "results/train/{recipe}"', f'out = "{out}"')
     path = tmp_path / "bad.toml"
-    path.write_text(text.replace("[hyperparameters]", "[hyperparameters]\nclip_rnage = 0.1"))
-    with pytest.raises(TrainConfigError, match="hyperparameters.clip_rnage"):
+    path.write_text(text.replace(f"[{table}]", f"[{table}]\n{key} = 0.1"))
+    with pytest.raises(TrainConfigError, match=f"{table}.{key}"):
         main([str(path), "--no-progress"])
     assert not out.exists(), "nothing was trained or written"
 

@@ -1,6 +1,7 @@
 """The distillation recipe (agents.distill): it runs end to end and its run evaluates; the
 labels are the teacher's decisions; it is deterministic; the value targets are the observed
-discounted returns; a bad [distill] key fails before anything trains."""
+discounted returns; a bad [distill] key fails before anything trains (the keys' bounds are
+in tests/test_agents.py's BAD)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ from sb3_contrib import MaskablePPO
 from agents.config import TrainConfig, TrainConfigError
 from agents.distill import DATASET, DISTILLED, LOG, Rollout, distill, teacher_of, value_targets
 from agents.evaluate import AgentPolicy, evaluate
-from agents.train import main
 from forearm_push import experiment
 from forearm_push.sb3 import SortVecEnv
 
@@ -113,50 +113,8 @@ def test_value_targets_are_the_discounted_returns_of_terminated_episodes() -> No
     assert targets[0, 1] == -2
 
 
-BAD = [
-    ({"distill": {"teacher": "greedy"}}, "distill.teacher"),
-    ({"distill": {"iterations": 51}}, "distill.iterations"),
-    ({"distill": {"itrations": 2}}, "distill.itrations: unknown key"),
-    ({"distill": {"states": 0}}, "distill.states"),
-    ({"distill": {"simulations": 0}}, "distill.simulations"),
-    ({"distill": {"beam": 0}}, "distill.beam"),
-    ({"distill": {"beta_decay": 1.5}}, "distill.beta_decay"),
-    ({"distill": {"learning_rate": 0.0}}, "distill.learning_rate"),
-    ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
-    ({"distill": {"epochs": "4"}}, "distill.epochs"),
-    ({"distill": []}, "distill: must be a table"),
-    ({"algorithm": "ppo", "policy": {"network": "mlp"}}, "distill: .*'ppo'"),
-    ({"total_timesteps": -1}, "total_timesteps"),
-]
-
-
-@pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
-def test_a_bad_distill_key_fails_before_training(
-    change: dict[str, Any], message: str, tmp_path: Path
-) -> None:
-    data = tiny_data(tmp_path / "never")
-    for key, value in change.items():
-        if isinstance(value, dict):
-            data[key] = {**data.get(key, {}), **value}
-        else:
-            data[key] = value
-    with pytest.raises(TrainConfigError, match=message):
-        TrainConfig.from_dict(data)
-
-
 def test_without_distillation_zero_steps_is_an_error() -> None:
     data = tiny_data(Path("unused"), total_timesteps=0)
     data["distill"]["iterations"] = 0
     with pytest.raises(TrainConfigError, match="total_timesteps"):
         TrainConfig.from_dict(data)
-
-
-def test_the_train_command_dispatches_and_a_bad_key_writes_nothing(tmp_path: Path) -> None:
-    text = RECIPE.read_text()
-    out = tmp_path / "never"
-    text = text.replace('out = "results/train/distill"', f'out = "{out}"')
-    path = tmp_path / "bad.toml"
-    path.write_text(text.replace("[distill]", "[distill]\nbeta = 0.5"))
-    with pytest.raises(TrainConfigError, match="distill.beta: unknown key"):
-        main([str(path), "--no-progress"])
-    assert not out.exists(), "nothing was trained or written"
