@@ -74,9 +74,7 @@ class Rollout:
 def teacher_of(config: TrainConfig) -> PlannerPolicy:
     """The planner that labels the states, on the env's config."""
     d = config.distill
-    return make_policy(
-        d.teacher, config.env, config.seed, d.depth, d.beam, d.simulations
-    )  # fmt: skip
+    return make_policy(d.teacher, config.env, config.seed, d.depth, d.beam, d.simulations)
 
 
 def collect(
@@ -115,9 +113,9 @@ def collect(
 def value_targets(
     rollout: Rollout, env: VecEnv, gamma: float
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """The discounted return observed from every state, in the normaliser's units (raw
-    seconds without one), and whether it is known: the state's episode terminated within
-    the rollout."""
+    """The discounted return observed from every state, in the normaliser's units (in
+    minus seconds without one), and whether it is known: the state's episode terminated
+    within the rollout."""
     rewards = rollout.rewards
     if isinstance(env, VecNormalize):
         rewards = env.normalize_reward(rewards)
