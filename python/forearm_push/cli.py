@@ -20,6 +20,7 @@ from rich.table import Table
 
 from forearm_push import ConfigError, SceneError, UrdfError, __version__, video
 from forearm_push import experiment as exp
+from forearm_push import mujoco_check as mjc
 from forearm_push.policies import NAMES
 from forearm_push.registration import SORT_V0
 
@@ -171,6 +172,46 @@ def experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def crosscheck(args: argparse.Namespace) -> int:
+    """Run the MuJoCo cross-check and print its summary."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        raise gym.error.DependencyNotInstalled(
+            "crosscheck needs MuJoCo: pip install mujoco (or the test extra)"
+        ) from None
+    if args.n_min > args.n_max:
+        fail(f"--n-min {args.n_min} is above --n-max {args.n_max}")
+    sample = mjc.Sample(
+        n_min=args.n_min, n_max=args.n_max, scenes=args.scenes, seed=args.seed,
+        pushes=args.pushes, picks=args.picks, config=args.config, out=args.out,
+    )  # fmt: skip
+    summary = mjc.crosscheck(sample, progress=not args.no_progress)
+    table = Table(title=f"rapier3d vs MuJoCo ({summary['wall_s']:.0f} s)")
+    for column in ("kind", "actions", "own median / p90 / max (mm)", "others median / p90 (mm)",
+                   "in-goal agree", "contact sets equal", "toppled r / m"):  # fmt: skip
+        table.add_column(column)
+    for kind in ("push", "pick"):
+        if kind not in summary:
+            continue
+        s = summary[kind]
+        own, others = s["own_object_difference_m"], s["other_moved_objects_difference_m"]
+        table.add_row(
+            kind,
+            str(s["actions"]),
+            " / ".join(f"{1e3 * own[k]:.1f}" for k in ("median", "p90", "max")),
+            " / ".join(f"{1e3 * others[k]:.1f}" for k in ("median", "p90"))
+            if others["count"]
+            else "-",
+            f"{s['in_goal_agreement']:.1%}",
+            f"{s['contact_sets_equal']:.1%}",
+            f"{s['toppled_rapier']} / {s['toppled_mujoco']}",
+        )
+    Console().print(table)
+    Console().print(f"wrote {args.out}/summary.json, pairs.csv, agreement.png")
+    return 0
+
+
 def parser() -> Parser:
     """The argument parser of ``forearm-push``."""
     top = Parser(prog=PROG, description=DESCRIPTION, formatter_class=HelpFormatter)
@@ -260,6 +301,29 @@ def parser() -> Parser:
         help="instead, a leak test: STEPS env steps (half single, half batched), RSS sampled",
     )
 
+    p_cross = command(
+        "crosscheck",
+        "the 3D execution (rapier3d) against MuJoCo on the valid pushes (and a few picks) of "
+        "the experiment's reset states (needs pip install mujoco)",
+    )
+    p_cross.add_argument(
+        "--scenes", type=POSITIVE, default=mjc.Sample.scenes, help="scenes per object count"
+    )
+    p_cross.add_argument("--n-min", type=POSITIVE, default=mjc.Sample.n_min, help="fewest objects")
+    p_cross.add_argument("--n-max", type=POSITIVE, default=mjc.Sample.n_max, help="most objects")
+    p_cross.add_argument(
+        "--seed", type=NON_NEGATIVE, default=mjc.Sample.seed, help="the experiment's seed"
+    )
+    p_cross.add_argument(
+        "--pushes", type=NON_NEGATIVE, default=mjc.Sample.pushes, help="valid pushes per table"
+    )
+    p_cross.add_argument(
+        "--picks", type=NON_NEGATIVE, default=mjc.Sample.picks, help="valid picks per table"
+    )
+    p_cross.add_argument("--out", default=mjc.Sample.out, help="output folder")
+    p_cross.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+    p_cross.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     p_render = command("render", "an animation of one episode, sweeps animated")
     p_render.add_argument("--policy", default="greedy", choices=NAMES, help="the policy to run")
     p_render.add_argument("--seed", type=NON_NEGATIVE, default=0, help="scene seed")
@@ -288,6 +352,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             bench.main(args.counts, args.num_envs, args.seconds, args.json)
         return 0
+    if args.command == "crosscheck":
+        return crosscheck(args)
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)
     return experiment(args)

@@ -386,8 +386,7 @@ impl Spatial {
         if let Some(i) = pick {
             self.insert(i, true);
         }
-        let total = timing.total();
-        let steps = (total / self.dt).ceil().max(1.0) as usize;
+        let steps = timing.steps(self.dt);
         let mut now = self.arm_pose(&timing.segments[0].start());
         self.place_arm(&now, None, true);
         let mut grip: Option<Grip> = None;
@@ -396,7 +395,7 @@ impl Spatial {
         let mut stale = false;
         let mut touching: Vec<(usize, usize, usize)> = Vec::new();
         for k in 1..=steps + self.settle_steps {
-            let t = (k as f64 * self.dt).min(total);
+            let t = timing.step_time(k, self.dt);
             let (segment, _) = timing.segment_at(t).expect("segments");
             // The grasp and the release happen at the first step inside their segments.
             if let (Some(i), Some(c)) = (pick, close) {

@@ -1,6 +1,7 @@
 //! Conversions between Python / numpy values and core types, with errors naming the value.
 
 use crate::errors::ConfigError;
+use forearm_push_core::robot::timing::Motion;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -150,4 +151,17 @@ pub fn points_array<'py>(py: Python<'py>, pts: &[[f64; 2]]) -> Bound<'py, PyArra
     numpy::PyArray1::from_vec(py, flat)
         .reshape([pts.len(), 2])
         .expect("n x 2 elements")
+}
+
+/// Joint vectors as a (n, 6) float64 array.
+pub fn joints_array<'py>(py: Python<'py>, qs: &[[f64; 6]]) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<f64> = qs.iter().flatten().copied().collect();
+    numpy::PyArray1::from_vec(py, flat)
+        .reshape([qs.len(), 6])
+        .expect("n x 6 elements")
+}
+
+/// A motion's name in dicts: "toapproach", "descend", "sweep", ...
+pub fn motion_name(motion: Motion) -> String {
+    format!("{motion:?}").to_lowercase()
 }

@@ -49,6 +49,10 @@ impl PyTaskState {
 /// Observation bounds: low, high.
 type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
+/// Smallest and largest sampling step of `SortCore.trajectory` (s).
+const MIN_TRAJECTORY_DT: f64 = 1e-4;
+const MAX_TRAJECTORY_DT: f64 = 1.0;
+
 /// One sorting task: the Rust side of ForearmPushSortEnv.
 #[pyclass(name = "SortCore", module = "forearm_push._core")]
 pub struct PySortCore {
@@ -128,7 +132,7 @@ pub fn outcome_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, Py
             let e = PyDict::new(py);
             e.set_item("link", &*c.link)?;
             e.set_item("object", c.object)?;
-            e.set_item("motion", format!("{:?}", c.motion).to_lowercase())?;
+            e.set_item("motion", conv::motion_name(c.motion))?;
             e.set_item("segment", c.segment)?;
             e.set_item("time", c.time)?;
             if c.motion != Motion::Sweep {
@@ -331,6 +335,66 @@ impl PySortCore {
         let task = &mut self.task;
         self.poison
             .reset(|| task.set_state(state.state.clone()).map_err(ToPyErr::to_py))
+    }
+
+    /// The joint trajectory the 3D engine executes for a valid action, sampled at its
+    /// steps of dt seconds (default physics3d.time_step): a dict with 'kind' ("pick" or
+    /// "push"), 'object', 'duration', 'times' (T,), 'q' (T, 6), 'segments' (dicts of
+    /// 'motion', 'start', 'duration'), and 'grasp_time', 'release_time' and 'place' for a
+    /// pick, 'sweep_start' and 'sweep_end' for a push. An invalid action raises
+    /// InvalidActionError, whatever task.invalid_action.
+    #[pyo3(signature = (action, dt=None))]
+    fn trajectory<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: i64,
+        dt: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        self.poison.run(|| {
+            let dt = dt.unwrap_or(self.task.model().config.physics3d.time_step);
+            if !(MIN_TRAJECTORY_DT..=MAX_TRAJECTORY_DT).contains(&dt) {
+                return Err(PyValueError::new_err(format!(
+                    "dt = {dt}: must be in [{MIN_TRAJECTORY_DT}, {MAX_TRAJECTORY_DT}] s"
+                )));
+            }
+            let (a, plan) = self.task.planned(action).map_err(ToPyErr::to_py)?;
+            let timing = match &plan {
+                Plan::Pick { timing, .. } | Plan::Push { timing, .. } => timing,
+            };
+            let (times, q) = timing.sample(dt).expect("a plan has segments");
+            let d = PyDict::new(py);
+            d.set_item("kind", kind_name(a.kind))?;
+            d.set_item("object", a.object)?;
+            d.set_item("duration", timing.total())?;
+            d.set_item("times", PyArray1::from_vec(py, times))?;
+            d.set_item("q", conv::joints_array(py, &q))?;
+            let segments = pyo3::types::PyList::empty(py);
+            let mut start = 0.0;
+            for seg in &timing.segments {
+                let e = PyDict::new(py);
+                e.set_item("motion", conv::motion_name(seg.motion))?;
+                e.set_item("start", start)?;
+                e.set_item("duration", seg.duration)?;
+                segments.append(e)?;
+                if a.kind == ActionKind::Pick {
+                    match seg.motion {
+                        Motion::Close => d.set_item("grasp_time", start)?,
+                        Motion::Open => d.set_item("release_time", start)?,
+                        _ => {}
+                    }
+                }
+                start += seg.duration;
+            }
+            d.set_item("segments", segments)?;
+            match &plan {
+                Plan::Pick { place, .. } => d.set_item("place", PyArray1::from_slice(py, place))?,
+                Plan::Push { sweep, .. } => {
+                    d.set_item("sweep_start", PyArray1::from_slice(py, &sweep.start))?;
+                    d.set_item("sweep_end", PyArray1::from_slice(py, &sweep.end))?;
+                }
+            }
+            Ok(d)
+        })
     }
 
     /// Object centres, (n, 2).

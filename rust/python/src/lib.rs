@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("UR5_URDF", forearm_push_core::robot::UR5_URDF)?;
     m.add_class::<config::PyConfig>()?;
     m.add_class::<robot::PyUr5>()?;
     m.add_class::<env::PySortCore>()?;

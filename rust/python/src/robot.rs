@@ -32,7 +32,7 @@ pub fn timing_dict<'py>(
             let segments: Vec<(String, f64)> = t
                 .segments
                 .iter()
-                .map(|s| (format!("{:?}", s.motion).to_lowercase(), s.duration))
+                .map(|s| (conv::motion_name(s.motion), s.duration))
                 .collect();
             d.set_item("segments", segments)?;
             // Each segment's joint path: the ends of a joint move, the IK samples of a
@@ -44,8 +44,7 @@ pub fn timing_dict<'py>(
                     Path::Cartesian { samples, .. } => samples.clone(),
                     Path::Hold(q) => vec![*q],
                 };
-                let flat: Vec<f64> = vertices.iter().flatten().copied().collect();
-                path.push(PyArray1::from_vec(py, flat).reshape([vertices.len(), 6])?);
+                path.push(conv::joints_array(py, &vertices));
             }
             d.set_item("path", path)?;
         }
@@ -201,8 +200,7 @@ impl PyUr5 {
         guard(|| {
             let target = conv::pose("T", T)?;
             let sols = self.timing.robot().ik(&target);
-            let flat: Vec<f64> = sols.iter().flatten().copied().collect();
-            PyArray1::from_vec(py, flat).reshape([sols.len(), 6])
+            Ok(conv::joints_array(py, &sols))
         })
     }
 

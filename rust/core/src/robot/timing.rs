@@ -71,6 +71,30 @@ impl ActionTiming {
         self.segment_at(t)
             .map(|(k, local)| self.segments[k].config_at(local))
     }
+
+    /// Steps of `dt` seconds that cover the action (at least 1): the 3D engine's steps.
+    pub fn steps(&self, dt: f64) -> usize {
+        (self.total() / dt).ceil().max(1.0) as usize
+    }
+
+    /// The time of step `k` of `dt` seconds (s from the start, clamped to the action's end).
+    pub fn step_time(&self, k: usize, dt: f64) -> f64 {
+        (k as f64 * dt).min(self.total())
+    }
+
+    /// The joint trajectory sampled at the 3D engine's steps of `dt` seconds: the times (from
+    /// 0, the start, to the end) and the configuration at each; `None` for an action
+    /// without segments.
+    pub fn sample(&self, dt: f64) -> Option<(Vec<f64>, Vec<Joints>)> {
+        let times: Vec<f64> = (0..=self.steps(dt))
+            .map(|k| self.step_time(k, dt))
+            .collect();
+        let q = times
+            .iter()
+            .map(|&t| self.config_at(t))
+            .collect::<Option<Vec<Joints>>>()?;
+        Some((times, q))
+    }
 }
 
 /// A waypoint of an action, named in infeasibility reasons.
@@ -777,6 +801,25 @@ mod tests {
             assert!(across.abs() < 2e-3, "{across}");
             assert!((p.z - m.config().push_height).abs() < 2e-3, "{}", p.z);
         }
+    }
+
+    #[test]
+    fn samples_cover_the_action_at_the_engines_steps() {
+        let m = model();
+        let push = m.push([-0.45, 0.10], [-0.30, -0.05]).unwrap();
+        let dt = 0.02;
+        let (times, q) = push.sample(dt).unwrap();
+        let steps = push.steps(dt);
+        assert_eq!((times.len(), q.len()), (steps + 1, steps + 1));
+        assert_eq!((times[0], times[steps]), (0.0, push.total()));
+        assert!(times.windows(2).all(|w| w[1] > w[0]));
+        assert!(times[steps - 1] < push.total() && push.total() <= steps as f64 * dt);
+        assert_eq!((q[0], q[steps]), (m.home(), m.home()));
+        for k in [1, steps / 2, steps - 1] {
+            assert_eq!(times[k], push.step_time(k, dt));
+            assert_eq!(Some(q[k]), push.config_at(times[k]));
+        }
+        assert_eq!(ActionTiming::default().sample(dt), None);
     }
 
     #[test]

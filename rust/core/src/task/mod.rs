@@ -460,19 +460,31 @@ impl Task {
             return Err(TaskError::EpisodeOver);
         }
         if self.config().task.invalid_action == InvalidAction::Raise {
-            if let Err(reason) = self.plan(decoded) {
-                return Err(TaskError::InvalidAction {
-                    action: decoded.object
-                        + if decoded.kind == ActionKind::Push {
-                            self.slots()
-                        } else {
-                            0
-                        },
-                    reason,
-                });
-            }
+            self.valid_plan(decoded)?;
         }
         Ok(decoded)
+    }
+
+    /// The plan of `decoded`, or [`TaskError::InvalidAction`] saying why it is masked.
+    fn valid_plan(&mut self, decoded: Action) -> Result<Plan, TaskError> {
+        self.plan(decoded)
+            .map_err(|reason| TaskError::InvalidAction {
+                action: decoded.object
+                    + if decoded.kind == ActionKind::Push {
+                        self.slots()
+                    } else {
+                        0
+                    },
+                reason,
+            })
+    }
+
+    /// The decoded action with index `action` and its plan (whose timing carries the joint
+    /// trajectory the 3D engine executes), whatever `task.invalid_action`: an invalid
+    /// action is [`TaskError::InvalidAction`].
+    pub fn planned(&mut self, action: i64) -> Result<(Action, Plan), TaskError> {
+        let decoded = self.decode(action)?;
+        Ok((decoded, self.valid_plan(decoded)?))
     }
 
     /// Executes the action with index `action`.
