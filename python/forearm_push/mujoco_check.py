@@ -23,7 +23,9 @@ rapier's (and the symmetric physical) push keeps it on the sweep line. Neither b
 A pick attaches its object to ``tool0`` when the gripper closes, as the rapier3d engine does
 (if its axis is within the object radius of the tool's, at the grasp height): it then follows
 the tool, written as the arm is, and is released at rest when the gripper opens. It never
-collides with the arm, but does with the other objects.
+collides with the arm, but does with the other objects. Within a step it keeps its own mass
+(0.15 kg) where rapier's carried object is kinematic, so what it strikes gets a softer blow
+in MuJoCo: the one systematic difference of the picks (docs/crosscheck: fewer toppled).
 
 :func:`execute` runs one action of a ``SortCore``'s current table; :func:`crosscheck` runs a
 sample of actions of the experiment's reset states in both engines and writes the comparison
@@ -46,6 +48,7 @@ from numpy.typing import NDArray
 
 from forearm_push._core import UR5, UR5_URDF, Config, SortCore
 from forearm_push.config import ConfigLike, config_dict, load_config
+from forearm_push.experiment import Settings, scene_seed
 
 #: MuJoCo's step (s): the step REFERENCE.md measured (12k steps/s with 8 cylinders).
 TIME_STEP = 0.002
@@ -459,8 +462,9 @@ def run_pairs(sample: Sample, progress: bool = False) -> list[dict[str, Any]]:
     """Every sampled action compared (:func:`compare`), in scene order."""
     from tqdm import tqdm
 
+    scenes = Settings(seed=sample.seed)
     jobs: list[tuple[int, int]] = [
-        (n, sample.seed + 1000 * n + k)
+        (n, scene_seed(scenes, n, k))
         for n in range(sample.n_min, sample.n_max + 1)
         for k in range(sample.scenes)
     ]
@@ -507,6 +511,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             if j != r["object"] and r["moved"][j]
         ]
         goals = [g for r in rs for g in r["in_goal"]]
+        goals_moved = [g for r in rs for g, m in zip(r["in_goal"], r["moved"], strict=True) if m]
         pairs_r = [(r["action"], c) for r in rs for c in r["rapier_contacts"]]
         pairs_m = [(r["action"], c) for r in rs for c in r["mujoco_contacts"]]
         both = sum(len(r["rapier_contacts"] & r["mujoco_contacts"]) for r in rs)
@@ -516,6 +521,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "own_object_difference_moved_alone_m": _stats(alone),
             "other_moved_objects_difference_m": _stats(others),
             "in_goal_agreement": float(np.mean([a == b for a, b in goals])),
+            "in_goal_agreement_moved": float(np.mean([a == b for a, b in goals_moved])),
+            # MuJoCo's travel of the action's object less rapier3d's (m).
+            "own_travel_difference_m": {
+                k: float(f(np.array([r["mujoco_move"] - r["rapier_move"] for r in rs])))
+                for k, f in (("median", np.median), ("mean", np.mean))
+            },
             "contact_sets_equal": float(
                 np.mean([r["rapier_contacts"] == r["mujoco_contacts"] for r in rs])
             ),
