@@ -23,9 +23,9 @@ rapier's (and the symmetric physical) push keeps it on the sweep line. Neither b
 A pick attaches its object to ``tool0`` when the gripper closes, as the rapier3d engine does
 (if its axis is within the object radius of the tool's, at the grasp height): it then follows
 the tool, written as the arm is, and is released at rest when the gripper opens. It never
-collides with the arm, but does with the other objects. Within a step it keeps its own mass
-(0.15 kg) where rapier's carried object is kinematic, so what it strikes gets a softer blow
-in MuJoCo: the one systematic difference of the picks (docs/crosscheck: fewer toppled).
+collides with the arm, but does with the other objects. It keeps its own mass where rapier's
+carried object is kinematic. That is not what separates the engines' picks: with a
+thousandfold mass, MuJoCo's picks that rapier's topple neighbours still do not (4 checked).
 
 :func:`execute` runs one action of a ``SortCore``'s current table; :func:`crosscheck` runs a
 sample of actions of the experiment's reset states in both engines and writes the comparison
