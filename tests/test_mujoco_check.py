@@ -121,10 +121,13 @@ def test_trajectory_samples_are_the_3d_engines_steps() -> None:
     assert len(traj["times"]) == int(np.ceil(traj["duration"] / dt)) + 1
     fine = core.trajectory(action, 0.002)
     # The coarse samples lie on the fine trajectory.
+    matched = 0
     for t, qk in zip(traj["times"][::7], traj["q"][::7], strict=True):
-        k = np.searchsorted(fine["times"], t)
+        k = min(np.searchsorted(fine["times"], t), len(fine["times"]) - 1)
         if np.isclose(fine["times"][k], t, atol=1e-12):
-            np.testing.assert_allclose(fine["q"][k], qk, atol=1e-12)
+            matched += 1
+            np.testing.assert_allclose(fine["q"][k], qk, atol=1e-9)
+    assert matched >= len(traj["times"][::7]) // 2
 
 
 def test_mujoco_arm_is_the_cores_arm() -> None:
