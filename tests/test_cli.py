@@ -59,6 +59,12 @@ def test_user_errors_print_one_line_and_exit_2(
         (["experiment", "--n-min", "5", "--n-max", "3"], "need 1 <= n_min <= n_max"),
         (["experiment", "--settings", str(bad_settings)], "scenes = 'many': need an integer"),
         (["experiment", "--methods", "fastest"], "invalid choice: 'fastest'"),
+        (["validate", "--scenes", "0"], "argument --scenes: '0' is not a positive integer"),
+        (["validate", "--n-min", "5", "--n-max", "3"], "need 1 <= n_min <= n_max"),
+        (["validate", "--methods", "fastest"], "invalid choice: 'fastest'"),
+        (["validate", "--workers", "-2"], "'-2' is not a non-negative integer"),
+        (["validate", "--config", str(bad_config)], "unknown config key `scene.n_objectz`"),
+        (["validate", "--settings", str(bad_settings)], "scenes = 'many': need an integer"),
         (["bench", "--seconds", "0"], "'0' is not a positive number"),
         (["bench", "--json", str(tmp_path / "no" / "x.json")], "no such directory"),
         (["sort"], "invalid choice: 'sort'"),
@@ -74,7 +80,7 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out == f"forearm-push {__version__}\n"
-    for command in ([], ["demo"], ["experiment"], ["bench"], ["render"]):
+    for command in ([], ["demo"], ["experiment"], ["validate"], ["bench"], ["render"]):
         with pytest.raises(SystemExit):
             main([*command, "--help"])
         out = capsys.readouterr().out

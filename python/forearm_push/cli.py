@@ -27,7 +27,8 @@ PROG = "forearm-push"
 DESCRIPTION = (
     "The tabletop sorting task of Cosgun et al., 'Embracing Contact: Pushing Multiple "
     "Objects with Robot's Forearm', as a Gymnasium environment with a Rust core: run an "
-    "episode, the paper's experiment, the throughput benchmark, or render an episode."
+    "episode, the paper's experiment, the 2D push model against 3D execution, the "
+    "throughput benchmark, or render an episode."
 )
 
 #: What a user can get wrong; anything else raised is a bug and keeps its traceback.
@@ -157,18 +158,81 @@ def demo(seed: int, n_objects: int | None, config: str | None) -> int:
     return 0
 
 
-def experiment(args: argparse.Namespace) -> int:
-    """Run the experiment with settings from a file, the defaults, and the flags."""
+def experiment_settings(args: argparse.Namespace, names: Sequence[str]) -> exp.Settings:
+    """The experiment settings from a file (or the defaults), ``--paper-scale``, and the
+    flags ``names`` that were given."""
     settings = exp.Settings.from_toml(args.settings) if args.settings else exp.Settings()
     if args.paper_scale:
         settings.scenes = exp.PAPER_SCALE_SCENES
         settings.out = exp.PAPER_SCALE_OUT
-    for name in ("scenes", "n_min", "n_max", "methods", "budgets", "workers", "out", "config"):
+    for name in names:
         value = getattr(args, name)
         if value is not None:
             setattr(settings, name, value)
-    exp.main(settings, progress=not args.no_progress)
+    return settings
+
+
+def experiment(args: argparse.Namespace) -> int:
+    """Run the experiment with settings from a file, the defaults, and the flags."""
+    names = ("scenes", "n_min", "n_max", "methods", "budgets", "workers", "out", "config")
+    exp.main(experiment_settings(args, names), progress=not args.no_progress)
     return 0
+
+
+def validate(args: argparse.Namespace) -> int:
+    """Run the validation on the experiment's scenes, settings as for ``experiment``."""
+    from forearm_push import validate as val
+
+    settings = experiment_settings(
+        args, ("scenes", "n_min", "n_max", "methods", "workers", "config")
+    )
+    if args.mcts:
+        settings.methods = [*settings.methods, "mcts"]
+    elif args.methods is None:
+        settings.methods = [m for m in settings.methods if m != "mcts"]
+    settings.methods = list(dict.fromkeys(settings.methods))
+    out = Path(args.out) if args.out else val.default_out(settings.config)
+    val.main(settings, out, progress=not args.no_progress)
+    return 0
+
+
+def scene_arguments(p: argparse.ArgumentParser, paper_scale_out: str) -> None:
+    """The options that choose the experiment's scenes and methods; ``paper_scale_out`` ends
+    the help of ``--paper-scale``."""
+    p.add_argument(
+        "--settings",
+        type=_existing_file,
+        default=None,
+        help="experiment TOML (default: the settings of configs/experiments/default.toml)",
+    )
+    p.add_argument(
+        "--paper-scale",
+        action="store_true",
+        help=f"{exp.PAPER_SCALE_SCENES} scenes per object count{paper_scale_out}",
+    )
+    p.add_argument(
+        "--scenes",
+        type=POSITIVE,
+        default=None,
+        help=f"scenes per object count (default: {exp.Settings.scenes})",
+    )
+    p.add_argument(
+        "--n-min",
+        type=POSITIVE,
+        default=None,
+        help=f"fewest objects (default: {exp.Settings.n_min})",
+    )
+    p.add_argument(
+        "--n-max", type=POSITIVE, default=None, help=f"most objects (default: {exp.Settings.n_max})"
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        choices=NAMES,
+        metavar="METHOD",
+        help=f"methods to run, of {', '.join(NAMES)} (default: {' '.join(exp.METHODS)})",
+    )
 
 
 def parser() -> Parser:
@@ -191,40 +255,7 @@ def parser() -> Parser:
     p_exp = command(
         "experiment", "the paper's experiment: every method on the same scenes, n = 3..10"
     )
-    p_exp.add_argument(
-        "--settings",
-        type=_existing_file,
-        default=None,
-        help="experiment TOML (default: the settings of configs/experiments/default.toml)",
-    )
-    p_exp.add_argument(
-        "--paper-scale",
-        action="store_true",
-        help=f"{exp.PAPER_SCALE_SCENES} scenes per object count, written to {exp.PAPER_SCALE_OUT}",
-    )
-    p_exp.add_argument(
-        "--scenes",
-        type=POSITIVE,
-        default=None,
-        help=f"scenes per object count (default: {exp.Settings.scenes})",
-    )
-    p_exp.add_argument(
-        "--n-min",
-        type=POSITIVE,
-        default=None,
-        help=f"fewest objects (default: {exp.Settings.n_min})",
-    )
-    p_exp.add_argument(
-        "--n-max", type=POSITIVE, default=None, help=f"most objects (default: {exp.Settings.n_max})"
-    )
-    p_exp.add_argument(
-        "--methods",
-        nargs="+",
-        default=None,
-        choices=NAMES,
-        metavar="METHOD",
-        help=f"methods to run, of {', '.join(NAMES)} (default: {' '.join(exp.METHODS)})",
-    )
+    scene_arguments(p_exp, f", written to {exp.PAPER_SCALE_OUT}")
     p_exp.add_argument(
         "--budgets",
         type=POSITIVE,
@@ -240,6 +271,27 @@ def parser() -> Parser:
     p_exp.add_argument("--out", default=None, help=f"output folder (default: {exp.Settings.out})")
     p_exp.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
     p_exp.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p_val = command(
+        "validate",
+        "how real is the push: every method on the experiment's scenes with 2D prediction "
+        "and 3D execution, against 2D execution",
+    )
+    scene_arguments(p_val, " (the output folder stays --out's)")
+    p_val.add_argument(
+        "--mcts", action="store_true", help="also MCTS (slow; left out of the settings' methods)"
+    )
+    p_val.add_argument(
+        "--workers", type=NON_NEGATIVE, default=None, help="processes (default: 0, one per core)"
+    )
+    p_val.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: docs/validate/<the config file's stem>, or "
+        "docs/validate/v0 without --config)",
+    )
+    p_val.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+    p_val.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p_bench = command("bench", "rollout and planner throughput")
     p_bench.add_argument(
@@ -290,6 +342,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)
+    if args.command == "validate":
+        return validate(args)
     return experiment(args)
 
 

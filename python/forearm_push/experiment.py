@@ -15,10 +15,11 @@ import json
 import os
 import time
 import tomllib
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -27,7 +28,7 @@ from rich.table import Table
 from tqdm import tqdm
 
 from forearm_push.config import ConfigLike, load_config
-from forearm_push.policies import MAX_SIMULATIONS, NAMES, make_policy
+from forearm_push.policies import MAX_SIMULATIONS, NAMES, PlannerPolicy, make_policy
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
@@ -152,8 +153,24 @@ class Policy(Protocol):
     def predict(self, observation: Any, **kwargs: Any) -> tuple[Any, Any]: ...
 
 
-def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings) -> Episode:
-    """Run one episode of ``policy`` on scene (n, k)."""
+class StepObserver(Protocol):
+    """What watches an episode's steps: ``before`` gets the unwrapped env and the chosen
+    action just before the step, ``after`` the env and the step's info just after it."""
+
+    def before(self, table: Any, action: int) -> None: ...
+
+    def after(self, table: Any, info: dict[str, Any]) -> None: ...
+
+
+def run_episode(
+    policy: Policy,
+    method: str,
+    n: int,
+    k: int,
+    settings: Settings,
+    observer: StepObserver | None = None,
+) -> Episode:
+    """Run one episode of ``policy`` on scene (n, k), each step shown to ``observer``."""
     env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
     obs, info = env.reset(seed=scene_seed(settings, n, k))
     table = env.unwrapped
@@ -167,7 +184,11 @@ def run_episode(policy: Policy, method: str, n: int, k: int, settings: Settings)
         start = time.thread_time()
         action, _ = policy.predict(obs, **kwargs)
         decide += time.thread_time() - start
+        if observer is not None:
+            observer.before(table, int(action))
         obs, _, terminated, truncated, info = env.step(int(action))
+        if observer is not None:
+            observer.after(table, info)
         steps += 1
         if not info["action_valid"]:
             invalid += 1
@@ -202,29 +223,41 @@ def describe(method: str, episodes: list[Episode]) -> str:
     )
 
 
-def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
-    policy = make_policy(
+def policy_for(method: str, settings: Settings) -> PlannerPolicy:
+    """The shipped policy ``method`` with the planner settings of ``settings``."""
+    return make_policy(
         method, settings.config, settings.seed, settings.lookahead_depth,
         settings.lookahead_beam, settings.mcts_simulations,
     )  # fmt: skip
+
+
+def _run_batch(method: str, n: int, ks: list[int], settings: Settings) -> list[Episode]:
+    policy = policy_for(method, settings)
     return [run_episode(policy, method, n, k, settings) for k in ks]
 
 
 Job = tuple[str, int, list[int], Settings]
+T = TypeVar("T")
 
 
-def _run_jobs(jobs: list[Job], workers: int, progress: bool) -> list[list[Episode]]:
-    """Each job's episodes, in job order, over ``workers`` processes (0: one per core)."""
+def run_jobs(
+    jobs: list[Job],
+    workers: int,
+    progress: bool,
+    batch: Callable[[str, int, list[int], Settings], list[T]],
+) -> list[list[T]]:
+    """Each job's results, ``batch(*job)``, in job order, over
+    ``workers`` processes (0: one per core); ``batch`` must be a module-level function."""
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="episodes", disable=not progress)
     if workers == 1:
         results = []
         for job in jobs:
-            results.append(_run_batch(*job))
+            results.append(batch(*job))
             bar.update()
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_batch, *job) for job in jobs]
+            futures = [pool.submit(batch, *job) for job in jobs]
             for _ in as_completed(futures):
                 bar.update()
             results = [f.result() for f in futures]
@@ -241,7 +274,7 @@ def run(settings: Settings, progress: bool = True) -> list[Episode]:
         (m, n, [k], settings) for n in counts for k in range(settings.scenes)
         for m in settings.methods
     ]  # fmt: skip
-    episodes = [e for r in _run_jobs(jobs, settings.workers, progress) for e in r]
+    episodes = [e for r in run_jobs(jobs, settings.workers, progress, _run_batch) for e in r]
     episodes.sort(key=lambda e: (settings.methods.index(e.method), e.n, e.scene))
     return episodes
 
@@ -257,7 +290,7 @@ def run_budgets(settings: Settings, progress: bool = True) -> dict[int, list[Epi
         (b, "mcts", replace(settings, mcts_simulations=b)) for b in settings.budgets
     ]
     jobs = [(m, n, [k], s) for _, m, s in runs for n in counts for k in scenes]
-    results = iter(_run_jobs(jobs, settings.workers, progress))
+    results = iter(run_jobs(jobs, settings.workers, progress, _run_batch))
     per_run = len(counts) * len(scenes)
     return {b: [e for _ in range(per_run) for e in next(results)] for b, _, _ in runs}
 
