@@ -4,6 +4,7 @@ agreement is computed right, and the run is deterministic."""
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -22,7 +23,7 @@ SETTINGS = exp.Settings(n_min=3, n_max=4, scenes=2, methods=["pick_place", "gree
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
+    with (gzip.open if path.suffix == ".gz" else open)(path, "rt", newline="") as f:
         return list(csv.DictReader(f))
 
 

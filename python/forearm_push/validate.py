@@ -6,13 +6,15 @@ along its joint trajectory). The planners predict with the 2D model either way. 
 executed action ``predict(action)`` gives the 2D outcome from the current state; after the
 step the env's positions are the executed outcome. Output, in ``out``:
 
-- ``pushes.csv``: one row per object per valid action of the 3D runs (pushes and picks,
-  column ``kind``): the object's start, predicted and executed final centre (m), the error
-  between the last two, whether it moved (by more than :data:`MOVED` in the prediction,
+- ``pushes.csv.gz`` (gzipped CSV: ``pandas.read_csv`` reads it as it is): one row per
+  object per valid action of the 3D runs (pushes and picks, column ``kind``): the
+  object's start, predicted and executed final centre (m), the error between the last
+  two, whether it moved (by more than :data:`MOVED` in the prediction,
   in the execution), whether its centre is in its goal region in each, and the contacts
   the execution reported with it, ``link:motion`` space-separated in order of first contact
   (``wrist_3_link:sweep``; a pick's carried object touching another is the link
   ``picked_object``; a motion other than ``sweep`` is a contact outside the sweep).
+  Objects that moved in neither are rows too: every object of every action is there.
 - ``episodes.csv``: one row per method, scene and execution, with the termination.
 - ``summary.json``: per method and over all of them, the error statistics, in-goal
   agreement, contact link counts, and completion time and success under 3D execution next
@@ -26,6 +28,8 @@ is in the summary as a check (``check_2d_max_error_mm``, 0).
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -50,7 +54,7 @@ DEFAULT_OUT = "docs/validate"
 
 @dataclass
 class Record:
-    """One object in one executed valid action (a row of ``pushes.csv``); coordinates in m.
+    """One object in one executed valid action (a row of ``pushes.csv.gz``); coordinates in m.
     ``role`` is ``"pushed"`` or ``"picked"`` for the object acted on, ``"other"`` otherwise."""
 
     method: str
@@ -353,7 +357,7 @@ def plot(records: list[Record], path: Path) -> None:
         ("pick: picked object", [r for r in records if r.role == "picked"]),
         ("pick: other moved objects", _moved_others([r for r in records if r.kind == "pick"])),
     ]
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     for (label, rows), style in zip(curves, exp.LINESTYLES, strict=True):
         if not rows:
             continue
@@ -366,23 +370,28 @@ def plot(records: list[Record], path: Path) -> None:
     ax.set_ylabel("fraction of objects")
     ax.set_title("How real is the push: 2D prediction vs 3D execution")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize="small", loc="upper left")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
 def write_outputs(runs: list[Run], summary: dict[str, Any], out: Path) -> dict[str, Path]:
-    """Write ``pushes.csv``, ``episodes.csv``, ``summary.json`` and the plot into ``out``."""
+    """Write ``pushes.csv.gz``, ``episodes.csv``, ``summary.json`` and the plot into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     paths = {
-        "pushes": out / "pushes.csv",
+        "pushes": out / "pushes.csv.gz",
         "episodes": out / "episodes.csv",
         "summary": out / "summary.json",
         "png": out / "error_distribution.png",
     }
     records = [rec for r in runs if r.execution == "3d" for rec in r.records]
-    with open(paths["pushes"], "w", newline="") as f:
+    # gzip without a time stamp or name in its header, so the same run writes the same bytes.
+    with (
+        open(paths["pushes"], "wb") as raw,
+        gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as packed,
+        io.TextIOWrapper(packed, encoding="utf-8", newline="") as f,
+    ):
         writer = csv.DictWriter(f, fieldnames=[x.name for x in fields(Record)])
         writer.writeheader()
         writer.writerows(asdict(r) for r in records)
