@@ -84,6 +84,12 @@ def test_summary_matches_the_rows(outputs: dict[str, Path]) -> None:
         for execution in val.EXECUTIONS:
             ep = summary["methods"][method]["episodes"][execution]
             assert ep["episodes"] == 4 and sum(ep["terminations"].values()) == 4
+            failed = 4 - ep["terminations"].get("success", 0)
+            assert sum(ep["failures_by_last_action"].values()) == failed
+    for execution in val.EXECUTIONS:
+        base = summary["methods"]["pick_place"]["episodes"][execution]
+        assert base["reduction_vs_pick_place"]["reduction"] in (0.0, None)
+        assert base["reduction_vs_pick_place"]["episodes"] == base["terminations"].get("success", 0)
     assert outputs["png"].stat().st_size > 0
 
 
@@ -122,6 +128,12 @@ def test_in_goal_agreement_on_a_constructed_case() -> None:
     assert summary["contact_motions"] == {"lift": 1, "sweep": 1}
     assert summary["contact_links_outside_sweep"] == {"wrist_3_link": 1}
     assert summary["with_contact_outside_sweep"] == 1
+
+
+def test_the_pushed_error_splits_along_and_across_the_push() -> None:
+    r = replace(record(True, True, "pushed"), pred_x=0.1, exec_x=0.06, exec_y=0.01)
+    short, side = val._along_push([r, replace(r, pred_x=0.0005)])
+    assert short == [pytest.approx(0.04)] and side == [pytest.approx(0.01)]
 
 
 def test_a_second_run_writes_a_bit_identical_summary(

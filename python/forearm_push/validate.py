@@ -82,12 +82,14 @@ class Record:
 
 @dataclass
 class Run:
-    """One episode under one execution, with its records (3D runs) and its termination
-    (``"success"``, ``"toppled"``, ``"fallen"``, ``"stuck"``, or ``"truncated"``)."""
+    """One episode under one execution, with its records, its termination (``"success"``,
+    ``"toppled"``, ``"fallen"``, ``"stuck"``, or ``"truncated"``) and the kind of its last
+    action (``"pick"`` or ``"push"``: the one that failed, if it failed)."""
 
     execution: str
     episode: exp.Episode
     termination: str
+    last_action: str
     records: list[Record] = field(default_factory=list)
 
 
@@ -118,6 +120,7 @@ class Recorder:
         self.method, self.n, self.scene = method, n, scene
         self.records: list[Record] = []
         self.termination = "truncated"
+        self.last_action = ""
         self._step = 0
 
     def before(self, table: Any, action: int) -> None:
@@ -128,6 +131,7 @@ class Recorder:
     def after(self, table: Any, info: dict[str, Any]) -> None:
         self._step += 1
         self.termination = info["termination"] or "truncated"
+        self.last_action = str(info["action_kind"])
         if not info["action_valid"]:
             return
         start, pred, done = self._start, self._predicted["positions"], table.positions
@@ -165,7 +169,9 @@ def _run_batch(method: str, n: int, ks: list[int], settings: exp.Settings) -> li
     for k in ks:
         recorder = Recorder(method, n, k)
         episode = exp.run_episode(policy, method, n, k, settings, recorder)
-        runs.append(Run(execution, episode, recorder.termination, recorder.records))
+        runs.append(
+            Run(execution, episode, recorder.termination, recorder.last_action, recorder.records)
+        )
     return runs
 
 
@@ -253,7 +259,7 @@ def action_summary(records: list[Record]) -> dict[str, Any]:
             actions.setdefault((r.method, r.n, r.scene, r.step), []).append(r)
         acted = [r for r in mine if r.role == role]
         others = _moved_others(mine)
-        out[f"{kind}es" if kind == "push" else f"{kind}s"] = {
+        block: dict[str, Any] = {
             "count": len(actions),
             f"{role}_error_mm": stats_mm([r.error for r in acted]),
             "others_moved": {
@@ -278,20 +284,47 @@ def action_summary(records: list[Record]) -> dict[str, Any]:
                 for rows in actions.values()
             ),
         }
+        if kind == "push":
+            short, side = _along_push(acted)
+            block["pushed_shortfall_mm"] = stats_mm(short)
+            block["pushed_lateral_mm"] = stats_mm(side)
+        out[f"{kind}es" if kind == "push" else f"{kind}s"] = block
     return out
+
+
+def _along_push(records: list[Record]) -> tuple[list[float], list[float]]:
+    """Of each pushed object's error: how far the execution ends short of the prediction
+    along the predicted displacement (m, negative: beyond it), and how far it ends to the
+    side of it (m, unsigned). Objects the prediction did not move are left out."""
+    short, side = [], []
+    for r in records:
+        d = np.array([r.pred_x - r.start_x, r.pred_y - r.start_y])
+        if not np.hypot(*d) > MOVED:
+            continue
+        u = d / np.hypot(*d)
+        e = np.array([r.pred_x - r.exec_x, r.pred_y - r.exec_y])
+        short.append(float(e @ u))
+        side.append(float(abs(u[0] * e[1] - u[1] * e[0])))
+    return short, side
 
 
 def episode_summary(runs: list[Run]) -> dict[str, Any]:
     """Completion time and outcomes of ``runs`` (one execution)."""
-    times = [r.episode.time for r in runs]
     terminations: dict[str, int] = {}
+    failed_by: dict[str, int] = {}
     for r in runs:
         terminations[r.termination] = terminations.get(r.termination, 0) + 1
+        if not r.episode.success:
+            key = f"{r.termination} by {r.last_action}"
+            failed_by[key] = failed_by.get(key, 0) + 1
+    sorted_times = [r.episode.time for r in runs if r.episode.success]
     return {
         "episodes": len(runs),
-        "time_mean": float(np.mean(times)),
+        "time_mean": float(np.mean([r.episode.time for r in runs])),
+        "time_mean_sorted": float(np.mean(sorted_times)) if sorted_times else None,
         "success_rate": float(np.mean([r.episode.success for r in runs])),
         "terminations": dict(sorted(terminations.items())),
+        "failures_by_last_action": dict(sorted(failed_by.items())),
         "picks_mean": float(np.mean([r.episode.picks for r in runs])),
         "pushes_mean": float(np.mean([r.episode.pushes for r in runs])),
     }
@@ -300,7 +333,9 @@ def episode_summary(runs: list[Run]) -> dict[str, Any]:
 def summarise(runs: list[Run], settings: exp.Settings) -> dict[str, Any]:
     """The summary: per method and over all methods, :func:`action_summary` of the 3D runs,
     and :func:`episode_summary` of each execution with the mean time on the scenes both
-    executions sorted (a paired comparison) and the reduction against pick&place."""
+    executions sorted (a paired comparison); and per method and execution the reduction of
+    mean completion time against pick&place on the scenes both sorted (a failed episode
+    stops early, so unpaired means would reward failing)."""
     by_method: dict[str, Any] = {}
     groups = [(m, [m]) for m in settings.methods] + [("all", list(settings.methods))]
     for name, methods in groups:
@@ -320,11 +355,24 @@ def summarise(runs: list[Run], settings: exp.Settings) -> dict[str, Any]:
         }
         by_method[name] = block
     if exp.BASELINE in settings.methods:
-        for name in settings.methods:
-            for e in EXECUTIONS:
+        for e in EXECUTIONS:
+            base = {
+                (r.episode.n, r.episode.scene): r.episode
+                for r in runs
+                if r.execution == e and r.episode.method == exp.BASELINE
+            }
+            for name in settings.methods:
+                mine = [r.episode for r in runs if r.execution == e and r.episode.method == name]
+                paired = [(x, base[(x.n, x.scene)]) for x in mine]
+                paired = [(x, b) for x, b in paired if x.success and b.success]
                 ep = by_method[name]["episodes"][e]
-                base = by_method[exp.BASELINE]["episodes"][e]["time_mean"]
-                ep["reduction_vs_pick_place"] = 1 - ep["time_mean"] / base
+                ep["reduction_vs_pick_place"] = {
+                    "episodes": len(paired),
+                    "reduction": 1
+                    - np.mean([x.time for x, _ in paired]) / np.mean([b.time for _, b in paired])
+                    if paired
+                    else None,
+                }
     check = max((rec.error for r in runs if r.execution == "2d" for rec in r.records), default=0)
     return {
         "settings": {
