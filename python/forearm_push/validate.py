@@ -226,7 +226,7 @@ def _count(
     with such a contact, most first."""
     counts: dict[str, int] = {}
     for rows in actions.values():
-        keys = {key(*c.split(":")) for r in rows for c in r.contacts.split()} - {None}
+        keys = {k for r in rows for c in r.contacts.split() if (k := key(*c.split(":")))}
         for k in keys:
             counts[k] = counts.get(k, 0) + 1
     return dict(sorted(counts.items(), key=lambda item: (-item[1], item[0])))
