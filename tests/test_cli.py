@@ -80,7 +80,15 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out == f"forearm-push {__version__}\n"
-    for command in ([], ["demo"], ["experiment"], ["validate"], ["bench"], ["render"]):
+    for command in (
+        [],
+        ["demo"],
+        ["experiment"],
+        ["validate"],
+        ["crosscheck"],
+        ["bench"],
+        ["render"],
+    ):
         with pytest.raises(SystemExit):
             main([*command, "--help"])
         out = capsys.readouterr().out
