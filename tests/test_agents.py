@@ -137,6 +137,22 @@ BAD = [
     ({"seed": -1}, "seed"),
     ({"normalize": {"observations": True}}, "normalize.observations"),
     ({"policy": {"network": "mlp", "net_arch": [True]}}, "policy.net_arch"),
+    ({"distill": {"teacher": "greedy"}}, "distill.teacher"),
+    ({"distill": {"iterations": 51}}, "distill.iterations"),
+    ({"distill": {"itrations": 2}}, "distill.itrations: unknown key"),
+    ({"distill": {"states": 0}}, "distill.states"),
+    ({"distill": {"simulations": 0}}, "distill.simulations"),
+    ({"distill": {"beam": 0}}, "distill.beam"),
+    ({"distill": {"beta_decay": 1.5}}, "distill.beta_decay"),
+    ({"distill": {"learning_rate": 0.0}}, "distill.learning_rate"),
+    ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
+    ({"distill": {"epochs": "4"}}, "distill.epochs"),
+    ({"distill": []}, "distill: must be a table"),
+    (
+        {"algorithm": "ppo", "policy": {"network": "mlp"}, "distill": {"iterations": 2}},
+        "distill: .*'ppo'",
+    ),
+    ({"total_timesteps": -1}, "total_timesteps"),
 ]
 
 
@@ -155,13 +171,19 @@ def test_malformed_training_config_fails_before_training(
         TrainConfig.from_dict(data)
 
 
-def test_the_train_command_fails_on_a_bad_key_before_writing_anything(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("recipe", "table", "key"),
+    [("maskable_ppo", "hyperparameters", "clip_rnage"), ("distill", "distill", "beta")],
+)
+def test_the_train_command_fails_on_a_bad_key_before_writing_anything(
+    recipe: str, table: str, key: str, tmp_path: Path
+) -> None:
     out = tmp_path / "never"
-    text = (CONFIGS / "maskable_ppo.toml").read_text()
-    text = text.replace('out = "results/train/maskable_ppo"', f'out = "{out}"')
+    text = (CONFIGS / f"{recipe}.toml").read_text()
+    text = text.replace(f'out = "results/train/{recipe}"', f'out = "{out}"')
     path = tmp_path / "bad.toml"
-    path.write_text(text.replace("[hyperparameters]", "[hyperparameters]\nclip_rnage = 0.1"))
-    with pytest.raises(TrainConfigError, match="hyperparameters.clip_rnage"):
+    path.write_text(text.replace(f"[{table}]", f"[{table}]\n{key} = 0.1"))
+    with pytest.raises(TrainConfigError, match=f"{table}.{key}"):
         main([str(path), "--no-progress"])
     assert not out.exists(), "nothing was trained or written"
 
@@ -198,17 +220,36 @@ def test_training_is_reproducible_whatever_the_thread_count(tmp_path: Path) -> N
         torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0, msg=key)
 
 
-def test_the_shipped_agent_loads_and_beats_pick_and_place() -> None:
-    agent = AgentPolicy(Path(__file__).parent.parent / "agents" / "trained" / "maskable_ppo")
+SHIPPED = Path(__file__).parent.parent / "agents" / "trained"
+
+
+# Neither shipped agent beats greedy at n = 3 on these scenes (greedy 20.68 s, maskable_ppo
+# 20.69 s, distilled 22.66 s: see the README), so beating greedy is asserted at n = 6 and 10.
+BEATS_GREEDY_AT = (6, 10)
+
+
+@pytest.mark.parametrize("name", ["maskable_ppo", "distilled"])
+def test_a_shipped_agent_loads_takes_only_valid_actions_and_beats_greedy(name: str) -> None:
+    agent = AgentPolicy(SHIPPED / name)
+    # Held out: training, periodic evaluation and agents.evaluate use other seeds.
     settings = experiment.Settings(seed=5_000_000, config=agent.config.env)
-    baseline = experiment.make_policy("pick_place", agent.config.env)
+    policies = {
+        "pick_place": experiment.make_policy("pick_place", agent.config.env),
+        "greedy": experiment.make_policy("greedy", agent.config.env),
+        "agent": agent,
+    }
     episodes = [
-        experiment.run_episode(policy, name, n, k, settings)
-        for name, policy in (("pick_place", baseline), ("agent", agent))
+        experiment.run_episode(policy, method, n, k, settings)
+        for method, policy in policies.items()
         for n in (3, 6, 10)
-        for k in range(3)
+        for k in range(4)
     ]
-    rows = experiment.summarise(episodes, ["pick_place", "agent"])
+    rows = experiment.summarise(episodes, list(policies))
     mine = [r for r in rows if r["method"] == "agent"]
+    greedy = {r["n"]: r["time_mean"] for r in rows if r["method"] == "greedy"}
     assert all(r["success_rate"] == 1.0 and r["invalid_mean"] == 0 for r in mine)
     assert all(r["reduction_vs_pick_place"] > 0.1 for r in mine), mine
+    assert all(r["time_mean"] < greedy[r["n"]] for r in mine if r["n"] in BEATS_GREEDY_AT), (
+        mine,
+        greedy,
+    )
