@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.vector import SortVectorEnv
 
 ID = forearm_push.registration.SORT_V0
+V1 = forearm_push.registration.V1_OVERRIDES
 
 
 def observe(env: ForearmPushSortEnv, rng: np.random.Generator) -> None:
@@ -27,10 +29,12 @@ def observe(env: ForearmPushSortEnv, rng: np.random.Generator) -> None:
                 env.get_state()
 
 
-def rollout(seed: int, steps: int, observer: int | None) -> list[bytes]:
+def rollout(
+    seed: int, steps: int, observer: int | None, env_id: str = ID
+) -> list[bytes]:
     """Uniformly random actions over the whole space (most are invalid: empty slots, sorted
     objects), resetting finished episodes; observed at random when ``observer`` is given."""
-    env = gym.make(ID, max_steps=10**6).unwrapped
+    env = gym.make(env_id, max_steps=10**6).unwrapped
     obs, _ = env.reset(seed=seed)
     actions = np.random.default_rng(seed)
     watcher = None if observer is None else np.random.default_rng(observer)
@@ -61,15 +65,16 @@ def test_the_issue_case_masks_before_an_invalid_step() -> None:
     np.testing.assert_array_equal(places[0], places[1])
 
 
-def test_observers_never_change_a_single_env_rollout() -> None:
+@pytest.mark.parametrize("env_id", [ID, forearm_push.registration.SORT_V1])
+def test_observers_never_change_a_single_env_rollout(env_id: str) -> None:
     for seed in (0, 1):
-        plain = rollout(seed, 120, None)
+        plain = rollout(seed, 120, None, env_id)
         for observer in (10, 11):
-            assert rollout(seed, 120, observer) == plain, (seed, observer)
+            assert rollout(seed, 120, observer, env_id) == plain, (seed, observer)
 
 
-def batch_rollout(threads: int, observer: int | None) -> list[bytes]:
-    env = SortVectorEnv(4, threads=threads)
+def batch_rollout(threads: int, observer: int | None, overrides: dict | None = None) -> list[bytes]:
+    env = SortVectorEnv(4, threads=threads, **(overrides or {}))
     obs, _ = env.reset(seed=3)
     actions = np.random.default_rng(0)
     watcher = None if observer is None else np.random.default_rng(observer)
@@ -82,7 +87,8 @@ def batch_rollout(threads: int, observer: int | None) -> list[bytes]:
     return out
 
 
-def test_observers_never_change_a_batched_rollout() -> None:
-    plain = batch_rollout(1, None)
-    assert batch_rollout(2, 5) == plain
-    assert batch_rollout(1, 6) == plain
+@pytest.mark.parametrize("overrides", [{}, V1], ids=["v0", "v1"])
+def test_observers_never_change_a_batched_rollout(overrides: dict) -> None:
+    plain = batch_rollout(1, None, overrides)
+    assert batch_rollout(2, 5, overrides) == plain
+    assert batch_rollout(1, 6, overrides) == plain

@@ -17,16 +17,19 @@ from forearm_push import InvalidActionError, SceneError
 from forearm_push.envs.sort import ForearmPushSortEnv
 
 ID = forearm_push.registration.SORT_V0
+#: Both registered versions, for the contract tests v1 must pass as v0 does.
+VERSIONS = [forearm_push.registration.SORT_V0, forearm_push.registration.SORT_V1]
 
 
 def random_valid(env: ForearmPushSortEnv, rng: np.random.Generator) -> int:
     return int(rng.choice(np.flatnonzero(env.action_masks())))
 
 
-def test_check_env_passes_without_warnings() -> None:
+@pytest.mark.parametrize("env_id", VERSIONS)
+def test_check_env_passes_without_warnings(env_id: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ID).unwrapped, skip_render_check=True)
+        check_env(gym.make(env_id).unwrapped, skip_render_check=True)
 
 
 def test_spaces_follow_the_slots(env: ForearmPushSortEnv) -> None:
@@ -69,8 +72,8 @@ def test_goal_relative_layout_adds_offsets_to_the_own_goal() -> None:
     assert slots[:n, 7].any(), "three picks sorted something"
 
 
-def rollout(seed: int, steps: int) -> list[tuple[object, ...]]:
-    env = gym.make(ID).unwrapped
+def rollout(seed: int, steps: int, env_id: str = ID) -> list[tuple[object, ...]]:
+    env = gym.make(env_id).unwrapped
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     out: list[tuple[object, ...]] = [(obs.tobytes(),)]
@@ -83,13 +86,16 @@ def rollout(seed: int, steps: int) -> list[tuple[object, ...]]:
     return out
 
 
-def test_same_seed_same_rollout_bit_for_bit() -> None:
-    a, b = rollout(3, 200), rollout(3, 200)
+@pytest.mark.parametrize("env_id", VERSIONS)
+def test_same_seed_same_rollout_bit_for_bit(env_id: str) -> None:
+    a, b = rollout(3, 200, env_id), rollout(3, 200, env_id)
     assert a == b
-    assert a != rollout(4, 200)
+    assert a != rollout(4, 200, env_id)
 
 
-def test_state_snapshot_gives_identical_futures(env: ForearmPushSortEnv) -> None:
+@pytest.mark.parametrize("env_id", VERSIONS)
+def test_state_snapshot_gives_identical_futures(env_id: str) -> None:
+    env = gym.make(env_id).unwrapped
     env.reset(seed=11)
     rng = np.random.default_rng(0)
     env.step(random_valid(env, rng))
@@ -107,7 +113,9 @@ def test_state_snapshot_gives_identical_futures(env: ForearmPushSortEnv) -> None
     assert first == again
 
 
-def test_predict_matches_step_and_changes_nothing(env: ForearmPushSortEnv) -> None:
+@pytest.mark.parametrize("env_id", VERSIONS)
+def test_predict_matches_step_and_changes_nothing(env_id: str) -> None:
+    env = gym.make(env_id).unwrapped
     env.reset(seed=5)
     n = env.slots
     for a in np.flatnonzero(env.action_masks())[::3]:

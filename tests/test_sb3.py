@@ -14,13 +14,15 @@ from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import VecMonitor
 
 from forearm_push.envs.sort import ForearmPushSortEnv
+from forearm_push.registration import V1_OVERRIDES
 from forearm_push.sb3 import SortVecEnv
 
 
-def test_single_env_passes_sb3_check_env() -> None:
+@pytest.mark.parametrize("overrides", [{}, V1_OVERRIDES], ids=["v0", "v1"])
+def test_single_env_passes_sb3_check_env(overrides: dict) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(ForearmPushSortEnv(), warn=True)
+        check_env(ForearmPushSortEnv(**overrides), warn=True)
 
 
 def test_vec_env_follows_sb3_conventions() -> None:
@@ -50,9 +52,10 @@ def test_vec_env_follows_sb3_conventions() -> None:
     assert masks[:, :3].all() and not masks[:, 3:10].any()
 
 
-def test_same_seed_same_rollout() -> None:
+@pytest.mark.parametrize("overrides", [{}, V1_OVERRIDES], ids=["v0", "v1"])
+def test_same_seed_same_rollout(overrides: dict) -> None:
     def rollout() -> bytes:
-        env = SortVecEnv(3)
+        env = SortVecEnv(3, **overrides)
         env.seed(5)
         chunks = [env.reset().tobytes()]
         rng = np.random.default_rng(0)

@@ -28,8 +28,9 @@ def encode(values: np.ndarray) -> bytes:
     return np.asarray(values, dtype=np.float64).tobytes()
 
 
-def run_vector(threads: int, steps: int) -> list[tuple[bytes, ...]]:
-    env = SortVectorEnv(N, threads=threads, max_episode_steps=40)
+def run_vector(threads: int, steps: int, env_id: str = ID) -> list[tuple[bytes, ...]]:
+    overrides = gym.spec(env_id).kwargs
+    env = SortVectorEnv(N, threads=threads, max_episode_steps=40, **overrides)
     obs, _ = env.reset(seed=100)
     rng = np.random.default_rng(0)
     out = [(obs.tobytes(), env.action_masks().tobytes())]
@@ -49,9 +50,9 @@ def run_vector(threads: int, steps: int) -> list[tuple[bytes, ...]]:
     return out
 
 
-def run_singles(steps: int) -> list[tuple[bytes, ...]]:
+def run_singles(steps: int, env_id: str = ID) -> list[tuple[bytes, ...]]:
     """N single envs seeded 100 + i, autoreset on the next step as NEXT_STEP says."""
-    envs = [gym.make(ID).unwrapped for _ in range(N)]
+    envs = [gym.make(env_id).unwrapped for _ in range(N)]
     obs = np.stack([e.reset(seed=100 + i)[0] for i, e in enumerate(envs)])
     masks = np.stack([e.action_masks() for e in envs])
     rng = np.random.default_rng(0)
@@ -94,18 +95,24 @@ def run_singles(steps: int) -> list[tuple[bytes, ...]]:
     return out
 
 
-def test_batch_matches_single_envs_bit_for_bit_on_any_thread_count() -> None:
-    one, two = run_vector(1, 500), run_vector(2, 500)
+@pytest.mark.parametrize(
+    ("env_id", "steps"), [(ID, 500), (forearm_push.registration.SORT_V1, 200)]
+)
+def test_batch_matches_single_envs_bit_for_bit_on_any_thread_count(env_id: str, steps: int) -> None:
+    one, two = run_vector(1, steps, env_id), run_vector(2, steps, env_id)
     assert one == two
-    singles = run_singles(500)
+    singles = run_singles(steps, env_id)
     assert len(singles) == len(one)
     for t, (a, b) in enumerate(zip(one, singles, strict=True)):
         assert a == b, f"step {t} differs"
 
 
-def test_make_vec_gives_the_batch_env() -> None:
-    env = gym.make_vec(ID, num_envs=3, vectorization_mode="vector_entry_point")
+@pytest.mark.parametrize("env_id", [ID, forearm_push.registration.SORT_V1])
+def test_make_vec_gives_the_batch_env(env_id: str) -> None:
+    env = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(env, SortVectorEnv)
+    single = gym.make(env_id).unwrapped
+    assert env.config == single.config
     assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
     obs, _info = env.reset(seed=0)
     assert obs.shape == (3, 46) and obs.dtype == np.float32

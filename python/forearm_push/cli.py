@@ -27,7 +27,8 @@ PROG = "forearm-push"
 DESCRIPTION = (
     "The tabletop sorting task of Cosgun et al., 'Embracing Contact: Pushing Multiple "
     "Objects with Robot's Forearm', as a Gymnasium environment with a Rust core: run an "
-    "episode, the paper's experiment, the throughput benchmark, or render an episode."
+    "episode, the paper's experiment, the throughput benchmark, the sweep-pose search, or "
+    "render an episode."
 )
 
 #: What a user can get wrong; anything else raised is a bug and keeps its traceback.
@@ -260,6 +261,14 @@ def parser() -> Parser:
         help="instead, a leak test: STEPS env steps (half single, half batched), RSS sampled",
     )
 
+    p_sweep = command(
+        "sweep-pose",
+        "search the sweep pose (tool height, roll, tilt) that puts the most of the arm into "
+        "the object band, and report which links touch",
+    )
+    p_sweep.add_argument("--out", default="docs/v1", help="output folder")
+    p_sweep.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
+
     p_render = command("render", "an animation of one episode, sweeps animated")
     p_render.add_argument("--policy", default="greedy", choices=NAMES, help="the policy to run")
     p_render.add_argument("--seed", type=NON_NEGATIVE, default=0, help="scene seed")
@@ -287,6 +296,17 @@ def run(args: argparse.Namespace) -> int:
             bench.soak_main(args.soak, args.num_envs, args.json)
         else:
             bench.main(args.counts, args.num_envs, args.seconds, args.json)
+        return 0
+    if args.command == "sweep-pose":
+        from forearm_push import sweep_pose
+
+        report = sweep_pose.main(args.config, Path(args.out))
+        c = report.chosen
+        Console().print(
+            f"chosen: push_height {c['push_height']:.2f} m, roll {c['roll_deg']:.0f} deg, "
+            f"tilt {c['tilt_deg']:.0f} deg: median contact {100 * c['median_width']:.1f} cm "
+            f"across, {c['feasible']}/{c['pushes']} pushes feasible; wrote {args.out}"
+        )
         return 0
     if args.command == "demo":
         return demo(args.seed, args.n_objects, args.config)

@@ -95,6 +95,11 @@ pub struct TimingConfig {
     pub grasp_height: f64,
     /// Tool height during a sweep (m).
     pub push_height: f64,
+    /// Turn of the sweep pose about the push direction (rad; 0: tool x down, the paper's).
+    pub sweep_roll: f64,
+    /// Tilt of the sweep pose's tool z below the horizontal, about the horizontal axis
+    /// across the push (rad; 0: tool z along the push, the paper's).
+    pub sweep_tilt: f64,
     /// Gripper closing time (s).
     pub gripper_close: f64,
     /// Gripper opening time (s).
@@ -169,6 +174,19 @@ pub struct PushConfig {
     pub backoff_step: f64,
     /// The sweep stops when the pusher centre is this close to the goal centre (m).
     pub stop_distance: f64,
+    /// What pushes: the paper's block or the arm's own footprint.
+    pub model: PushModel,
+}
+
+/// The 2D pusher of a push (`push.model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PushModel {
+    /// The paper's block, `pusher_length` x `pusher_width`, centred on the tool (Sort-v0).
+    Paper,
+    /// The arm's collision shapes inside the object-height band, projected onto the table at
+    /// each instant of the IK-tracked sweep ([`crate::footprint`]; Sort-v1).
+    Arm,
 }
 
 /// `[physics]`: the rapier2d world.
@@ -561,7 +579,7 @@ impl Config {
             "m: the table's size sets the longest sweep",
         );
         const GRIPPER: Rule = Rule::Between(0.0, MAX_GRIPPER, "m");
-        let floats: [(&str, f64, Rule); 46] = [
+        let floats: [(&str, f64, Rule); 48] = [
             (
                 "robot.base_radius",
                 self.robot.base_radius,
@@ -586,6 +604,20 @@ impl Config {
             ("timing.approach_height", t.approach_height, Rule::Positive),
             ("timing.grasp_height", t.grasp_height, Rule::Positive),
             ("timing.push_height", t.push_height, Rule::Positive),
+            (
+                "timing.sweep_roll",
+                t.sweep_roll,
+                Rule::Between(-std::f64::consts::PI, std::f64::consts::PI, "rad"),
+            ),
+            (
+                "timing.sweep_tilt",
+                t.sweep_tilt,
+                Rule::Between(
+                    -std::f64::consts::FRAC_PI_2,
+                    std::f64::consts::FRAC_PI_2,
+                    "rad",
+                ),
+            ),
             ("timing.gripper_close", t.gripper_close, Rule::NonNegative),
             ("timing.gripper_open", t.gripper_open, Rule::NonNegative),
             ("timing.home[0]", t.home[0], Rule::Any),

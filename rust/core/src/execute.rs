@@ -5,10 +5,12 @@
 //! names ([`crate::physics3d::Spatial`] for `physics.execution = "3d"`), and the task does
 //! not care which one ran.
 
-use crate::config::Config;
+use crate::config::{Config, PushModel};
 use crate::physics::PushSim;
 use crate::physics3d::{Report, Spatial};
 use crate::push::PushPlan;
+use crate::robot::timing::{ActionTiming, Motion};
+use crate::robot::Ur5;
 use crate::scene::Scene;
 use crate::task::{Action, Plan};
 
@@ -28,25 +30,57 @@ pub trait Engine: Send {
 }
 
 /// The 2D engine: a pick puts its object at the place point, a push is simulated top-down
-/// in rapier2d with the sweep's pusher.
+/// in rapier2d with the sweep's pusher: the block, or the arm's footprint along its timed
+/// sweep (`push.model = "arm"`).
 pub struct Planar {
     sim: PushSim,
     /// Pusher speed along the sweep (m/s): the Cartesian tool speed.
     speed: f64,
+    /// Under `push.model = "arm"`: the robot and the object-height band.
+    arm: Option<(Ur5, f64)>,
 }
 
 impl Planar {
-    /// The 2D engine of `config`.
-    pub fn new(config: &Config) -> Planar {
+    /// The 2D engine of `config` for the arm `robot`.
+    pub fn new(config: &Config, robot: &Ur5) -> Planar {
         Planar {
             sim: PushSim::new(config),
             speed: config.timing.cartesian_speed,
+            arm: (config.push.model == PushModel::Arm)
+                .then(|| (robot.clone(), config.scene.object_height)),
         }
     }
 
-    /// Simulates the sweep `sweep` of the objects at `positions`, the result into `out`.
-    pub fn sweep(&mut self, positions: &[[f64; 2]], sweep: &PushPlan, out: &mut Vec<[f64; 2]>) {
-        self.sim.simulate(positions, sweep, self.speed, out);
+    /// Simulates the push `sweep` timed by `timing` of the objects at `positions`, cut
+    /// `fraction` of the way along it (1: the whole push), the result into `out`.
+    pub fn sweep(
+        &mut self,
+        positions: &[[f64; 2]],
+        sweep: &PushPlan,
+        timing: &ActionTiming,
+        fraction: f64,
+        out: &mut Vec<[f64; 2]>,
+    ) {
+        match &self.arm {
+            None => {
+                let cut = PushPlan {
+                    end: sweep.centre_at(fraction * sweep.length()),
+                    ..*sweep
+                };
+                let plan = if fraction >= 1.0 { sweep } else { &cut };
+                self.sim.simulate(positions, plan, self.speed, out);
+            }
+            Some((robot, band)) => {
+                let cut = timing
+                    .segments
+                    .iter()
+                    .find(|s| s.motion == Motion::Sweep)
+                    .and_then(|s| s.cartesian_until(fraction * s.duration))
+                    .expect("a push has a Cartesian sweep");
+                self.sim
+                    .simulate_arm(positions, sweep, &cut, robot, *band, self.speed, out);
+            }
+        }
     }
 }
 
@@ -55,7 +89,9 @@ impl Engine for Planar {
         let mut positions = scene.positions.clone();
         match plan {
             Plan::Pick { place, .. } => positions[action.object] = *place,
-            Plan::Push { sweep, .. } => self.sweep(&scene.positions, sweep, &mut positions),
+            Plan::Push { sweep, timing } => {
+                self.sweep(&scene.positions, sweep, timing, 1.0, &mut positions)
+            }
         }
         Execution {
             positions,

@@ -5,6 +5,7 @@
 pub mod batch;
 pub mod config;
 pub mod execute;
+pub mod footprint;
 pub mod physics;
 pub mod physics3d;
 pub mod planner;

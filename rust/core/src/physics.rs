@@ -57,7 +57,10 @@
 //! IEEE-exact, and Rust never fuses them into FMAs.
 
 use crate::config::{Config, PushConfig};
+use crate::footprint::{to_local, Footprint};
 use crate::push::{PushPlan, PusherRect};
+use crate::robot::trajectory::{Path, Segment};
+use crate::robot::Ur5;
 use rapier2d::prelude::*;
 
 /// Gap (m) between the pusher or a moving object and an object out of the world at which
@@ -127,10 +130,53 @@ impl PushOutcome {
     }
 }
 
+/// The pusher's geometry at one step: the block, or the arm's footprint.
+enum Pusher {
+    /// The paper's block.
+    Rect(PusherRect),
+    /// The arm's band-clipped footprint (world frame).
+    Arm(Footprint),
+}
+
+impl Pusher {
+    fn signed_distance(&self, p: [f64; 2]) -> f64 {
+        match self {
+            Pusher::Rect(r) => r.signed_distance(p),
+            Pusher::Arm(f) => f.signed_distance(p),
+        }
+    }
+}
+
+/// The arm's side of an arm push: its sweep, the robot, and one kinematic body per
+/// collision shape, carrying that shape's slice of the footprint.
+struct ArmPusher<'a> {
+    robot: &'a Ur5,
+    sweep: &'a Segment,
+    band: f64,
+    /// The physics step (s).
+    dt: f64,
+}
+
+/// Margin (m) around the footprints at a sweep's IK samples that bounds the footprint
+/// between them, for the jumps of [`PushSim::free_travel`]: the tool strays from the
+/// straight line by millimetres between samples.
+const ARM_BOUND_MARGIN: f64 = 0.01;
+
+/// Largest change (m) of a link slice's vertices in its body's frame that keeps the old
+/// collider shape.
+const SHAPE_TOLERANCE: f32 = 5e-4;
+
 /// A reusable rapier2d push simulator, built once from the config.
 pub struct PushSim {
     world: PhysicsWorld,
     pusher: RigidBodyHandle,
+    /// Arm pushes: each collision shape's body and collider.
+    links: Vec<(RigidBodyHandle, ColliderHandle)>,
+    /// Arm pushes: each link collider's polygon now (in its body's frame), if enabled.
+    link_hulls: Vec<Option<Vec<Vector>>>,
+    /// Arm pushes: the bounds `[u0, u1, v0, v1]` about the tool, along and across the push,
+    /// of the footprint anywhere along the sweep (widened by [`ARM_BOUND_MARGIN`]).
+    arm_bounds: Option<[f64; 4]>,
     /// The fixed body the friction joints hold on to.
     table: RigidBodyHandle,
     /// Each object's rapier body while it is in the world.
@@ -186,6 +232,9 @@ impl PushSim {
         PushSim {
             world,
             pusher: RigidBodyHandle::invalid(),
+            links: Vec::new(),
+            link_hulls: Vec::new(),
+            arm_bounds: None,
             table: RigidBodyHandle::invalid(),
             handles: Vec::new(),
             joints: Vec::new(),
@@ -221,18 +270,72 @@ impl PushSim {
         speed: f64,
         out: &mut Vec<[f64; 2]>,
     ) -> PushOutcome {
-        assert!(positions.len() <= 64, "at most 64 objects");
         assert!(
             speed > 0.0 && speed.is_finite(),
             "the pusher speed must be positive"
         );
-        self.reset(positions, plan, speed);
-        let angle = libm::atan2(plan.dir[1], plan.dir[0]) as f32;
-        let pose_at = |s: f64| Pose::new(to_vec(plan.centre_at(s)), angle);
-
         let length = plan.length();
         let step_length = speed * self.world.integration_parameters.dt as f64;
         let steps = (length / step_length).ceil() as usize;
+        let drive = Drive::Block {
+            plan,
+            length,
+            step_length,
+            angle: libm::atan2(plan.dir[1], plan.dir[0]) as f32,
+        };
+        self.run(positions, plan, speed, &drive, steps, out)
+    }
+
+    /// Simulates the arm's push (`push.model = "arm"`): the pusher is the footprint
+    /// ([`Footprint`], band `[0, band]`) of `robot` along the timed sweep segment `sweep`,
+    /// whose tool follows `plan`'s line at up to `speed` (m/s), one kinematic body per
+    /// collision shape re-posed and re-shaped each step from the configuration at that
+    /// instant ([`Segment::config_at`], as the 3D engine poses its links). Riders are not
+    /// carried: a disk on a link's round side is not in the neutral equilibrium a flat face
+    /// gives it.
+    ///
+    /// # Panics
+    /// As [`PushSim::simulate`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn simulate_arm(
+        &mut self,
+        positions: &[[f64; 2]],
+        plan: &PushPlan,
+        sweep: &Segment,
+        robot: &Ur5,
+        band: f64,
+        speed: f64,
+        out: &mut Vec<[f64; 2]>,
+    ) -> PushOutcome {
+        assert!(
+            speed > 0.0 && speed.is_finite(),
+            "the pusher speed must be positive"
+        );
+        let dt = self.world.integration_parameters.dt as f64;
+        let steps = (sweep.duration / dt).ceil() as usize;
+        let arm = ArmPusher {
+            robot,
+            sweep,
+            band,
+            dt,
+        };
+        self.run(positions, plan, speed, &Drive::Arm(arm), steps, out)
+    }
+
+    /// The sweep of `steps` physics steps driven by `drive`, then the settling.
+    fn run(
+        &mut self,
+        positions: &[[f64; 2]],
+        plan: &PushPlan,
+        speed: f64,
+        drive: &Drive,
+        steps: usize,
+        out: &mut Vec<[f64; 2]>,
+    ) -> PushOutcome {
+        assert!(positions.len() <= 64, "at most 64 objects");
+        self.reset(positions, plan, speed);
+        self.insert_pusher(drive, plan);
+        let step_length = speed * self.world.integration_parameters.dt as f64;
         let mut outcome = PushOutcome {
             sweep_steps: 0,
             skipped_steps: 0,
@@ -242,18 +345,25 @@ impl PushSim {
             settled: false,
         };
         let mut k = 0;
+        // The arm's links can outpace the tool (its joints turn as it moves): the reach of a
+        // step is how far the footprint grows beyond the last one.
+        let mut last = matches!(drive, Drive::Arm(_)).then(|| drive.stage(0, &self.push));
         while k < steps {
             k += 1;
-            let s = (k as f64 * step_length).min(length);
             let shortcuts = k + 2 < steps;
-            self.advance(
-                pose_at(s),
-                plan.centre_at(s),
-                step_length,
-                shortcuts,
-                &mut outcome,
-            );
+            let stage = drive.stage(k, &self.push);
+            let travel = match (&last, &stage.pusher) {
+                (Some(prev), Pusher::Arm(next)) => match &prev.pusher {
+                    Pusher::Arm(before) => step_length.max(next.reach_beyond(before)),
+                    Pusher::Rect(_) => step_length,
+                },
+                _ => step_length,
+            };
+            self.advance(&stage, travel, shortcuts, &mut outcome);
             outcome.sweep_steps += 1;
+            if last.is_some() {
+                last = Some(stage);
+            }
             if !shortcuts {
                 continue;
             }
@@ -263,18 +373,21 @@ impl PushSim {
             let jump = ((free / step_length).floor() as usize).min(steps - 2 - k);
             if jump >= 2 {
                 k += jump;
-                let s = k as f64 * step_length;
-                self.world.bodies[self.pusher].set_position(pose_at(s), true);
-                self.at = plan.centre_at(s);
+                let stage = drive.jump(k, &self.push);
+                self.place(&stage, true);
+                self.at = stage.centre;
                 outcome.skipped_steps += jump;
+                if last.is_some() {
+                    last = Some(stage);
+                }
             }
         }
 
-        let end = pose_at(length);
+        let end = drive.end(&self.push);
         self.speed = 0.0;
         while outcome.settle_steps < self.max_settle_steps && self.max_speed() >= self.settle_speed
         {
-            self.advance(end, plan.end, 0.0, false, &mut outcome);
+            self.advance(&end, 0.0, false, &mut outcome);
             outcome.settle_steps += 1;
         }
         outcome.settled = self.max_speed() < self.settle_speed;
@@ -292,8 +405,132 @@ impl PushSim {
         outcome
     }
 
-    /// Rebuilds the world with only the base, the table and the pusher at the start of
-    /// `plan` (keeping the pipeline's scratch memory), every object out of it.
+    /// Puts the pusher into the freshly reset world at the sweep's start: the block, or one
+    /// body per arm collision shape (and the bounds of the footprint along the sweep).
+    fn insert_pusher(&mut self, drive: &Drive, plan: &PushPlan) {
+        let angle = libm::atan2(plan.dir[1], plan.dir[0]) as f32;
+        self.links.clear();
+        self.arm_bounds = None;
+        match drive {
+            Drive::Block { .. } => {
+                let (pusher, _) = self.world.insert(
+                    RigidBodyBuilder::kinematic_position_based()
+                        .pose(Pose::new(to_vec(plan.start), angle))
+                        .can_sleep(false),
+                    ColliderBuilder::cuboid(
+                        (self.push.pusher_width / 2.0) as f32,
+                        (self.push.pusher_length / 2.0) as f32,
+                    )
+                    .friction(self.friction)
+                    .restitution(self.restitution),
+                );
+                self.pusher = pusher;
+            }
+            Drive::Arm(arm) => {
+                let start = drive.stage(0, &self.push);
+                for _ in arm.robot.collision().shapes() {
+                    let (body, collider) = self.world.insert(
+                        RigidBodyBuilder::kinematic_position_based()
+                            .pose(start.pose)
+                            .can_sleep(false),
+                        ColliderBuilder::ball(0.01)
+                            .enabled(false)
+                            .friction(self.friction)
+                            .restitution(self.restitution),
+                    );
+                    self.links.push((body, collider));
+                }
+                self.link_hulls.clear();
+                self.link_hulls.resize(self.links.len(), None);
+                self.place(&start, true);
+                self.at = start.centre;
+                self.arm_bounds = arm.bounds(plan.dir);
+            }
+        }
+    }
+
+    /// Moves the pusher to `stage`: teleported, or as the kinematic target of the next step.
+    /// An arm's link bodies take their new slices (a link without one stops colliding).
+    fn place(&mut self, stage: &Stage, teleport: bool) {
+        let set = |body: &mut RigidBody| {
+            if teleport {
+                body.set_position(stage.pose, true);
+            } else {
+                body.set_next_kinematic_position(stage.pose);
+            }
+        };
+        let Pusher::Arm(footprint) = &stage.pusher else {
+            set(&mut self.world.bodies[self.pusher]);
+            return;
+        };
+        let dir = self.dir;
+        let angle = libm::atan2(dir[1], dir[0]) as f32;
+        let mut next = footprint.slices.iter().peekable();
+        for (k, &(body, collider)) in self.links.iter().enumerate() {
+            // Each body follows its own shape's centre, so its velocity is the link's, and
+            // its slice changes in its frame only as the band cuts it differently.
+            let origin = stage.centres[k];
+            let pose = Pose::new(to_vec(origin), angle);
+            let b = &mut self.world.bodies[body];
+            if teleport {
+                b.set_position(pose, true);
+            } else {
+                b.set_next_kinematic_position(pose);
+            }
+            let slice = next.next_if(|s| s.shape == k);
+            let local: Option<Vec<Vector>> = slice.map(|s| {
+                let mut pts: Vec<Vector> = s
+                    .hull
+                    .iter()
+                    .map(|&p| {
+                        let [u, v] = to_local(p, origin, dir);
+                        Vector::new(u as f32, v as f32)
+                    })
+                    .collect();
+                // Rounding to f32 can merge neighbours, which have no edge normal.
+                pts.dedup();
+                while pts.len() > 1 && pts.first() == pts.last() {
+                    pts.pop();
+                }
+                pts
+            });
+            // A slice that moved with its body keeps its collider, contacts and all: a
+            // new shape every step would restart every contact from scratch.
+            let same = match (&local, &self.link_hulls[k]) {
+                (Some(a), Some(b)) => {
+                    a.len() == b.len()
+                        && a.iter().zip(b).all(|(p, q)| {
+                            (p.x - q.x).abs() <= SHAPE_TOLERANCE
+                                && (p.y - q.y).abs() <= SHAPE_TOLERANCE
+                        })
+                }
+                _ => false,
+            };
+            if same {
+                continue;
+            }
+            // Unmodified: parry's clean-up drops every vertex whose edges turn by less than
+            // 1.5 degrees, which cuts the round parts of a slice by millimetres.
+            let shape = local
+                .clone()
+                .and_then(SharedShape::convex_polyline_unmodified);
+            let c = &mut self.world.colliders[collider];
+            match shape {
+                Some(shape) => {
+                    c.set_shape(shape);
+                    c.set_enabled(true);
+                    self.link_hulls[k] = local;
+                }
+                None => {
+                    c.set_enabled(false);
+                    self.link_hulls[k] = None;
+                }
+            }
+        }
+    }
+
+    /// Rebuilds the world with only the base and the table (keeping the pipeline's scratch
+    /// memory), every object out of it, the pusher at the start of `plan`.
     fn reset(&mut self, positions: &[[f64; 2]], plan: &PushPlan, speed: f64) {
         let w = &mut self.world;
         w.islands = IslandManager::new();
@@ -311,19 +548,6 @@ impl PushSim {
                 .restitution(self.restitution),
         );
         self.table = w.insert_body(RigidBodyBuilder::fixed());
-        let angle = libm::atan2(plan.dir[1], plan.dir[0]) as f32;
-        let (pusher, _) = w.insert(
-            RigidBodyBuilder::kinematic_position_based()
-                .pose(Pose::new(to_vec(plan.start), angle))
-                .can_sleep(false),
-            ColliderBuilder::cuboid(
-                (self.push.pusher_width / 2.0) as f32,
-                (self.push.pusher_length / 2.0) as f32,
-            )
-            .friction(self.friction)
-            .restitution(self.restitution),
-        );
-        self.pusher = pusher;
         self.handles.clear();
         self.handles.resize(positions.len(), None);
         self.joints.clear();
@@ -339,33 +563,27 @@ impl PushSim {
         self.speed = speed;
     }
 
-    /// One physics step with the pusher moving to `pose` (centre `next`), `travel` from
-    /// where it is: objects enter the world, the world steps, the pusher's overlap is
-    /// recorded, bodies at rest leave the world and, with `shortcuts`, lone riders are
-    /// carried out of it (without, all carried riders come back).
-    fn advance(
-        &mut self,
-        pose: Pose,
-        next: [f64; 2],
-        travel: f64,
-        shortcuts: bool,
-        outcome: &mut PushOutcome,
-    ) {
-        let rect = PusherRect::new(next, self.dir, &self.push);
-        self.activate_near(rect, travel, shortcuts);
+    /// One physics step with the pusher moving to `stage`, `travel` from where it is:
+    /// objects enter the world, the world steps, the pusher's overlap is recorded, bodies at
+    /// rest leave the world and, with `shortcuts`, lone riders on the block are carried out
+    /// of it (without, all carried riders come back).
+    fn advance(&mut self, stage: &Stage, travel: f64, shortcuts: bool, outcome: &mut PushOutcome) {
+        let pusher = &stage.pusher;
+        let carrying = shortcuts && matches!(pusher, Pusher::Rect(_));
+        self.activate_near(pusher, travel, carrying);
         self.align_friction();
-        self.world.bodies[self.pusher].set_next_kinematic_position(pose);
+        self.place(stage, false);
         self.world.step();
-        self.at = next;
+        self.at = stage.centre;
         for i in 0..self.handles.len() {
             if self.handles[i].is_some() || self.is_carried(i) {
-                let depth = rect.disk_penetration(self.centre(i), self.radius);
+                let depth = self.radius - pusher.signed_distance(self.centre(i));
                 outcome.max_penetration = outcome.max_penetration.max(depth);
             }
         }
-        self.deactivate_resting(rect);
-        if shortcuts {
-            self.carry_riders(rect);
+        self.deactivate_resting(pusher);
+        if let (true, Pusher::Rect(rect)) = (carrying, pusher) {
+            self.carry_riders(*rect);
         }
     }
 
@@ -405,7 +623,7 @@ impl PushSim {
     /// Puts into the world every object the pusher (at its next pose `pusher`, `travel`
     /// ahead) or a moving object could reach within the next step, and every carried rider
     /// something not carried comes near (every carried rider, unless `carrying`).
-    fn activate_near(&mut self, pusher: PusherRect, travel: f64, carrying: bool) {
+    fn activate_near(&mut self, pusher: &Pusher, travel: f64, carrying: bool) {
         let r = self.radius;
         let reach = 2.0 * r + ACTIVATION_GAP;
         let n = self.handles.len();
@@ -524,7 +742,7 @@ impl PushSim {
 
     /// Takes out of the world every body at rest that nothing moving (the pusher at
     /// `pusher`, or a moving object) is within [`DEACTIVATION_GAP`] of.
-    fn deactivate_resting(&mut self, pusher: PusherRect) {
+    fn deactivate_resting(&mut self, pusher: &Pusher) {
         let r = self.radius;
         let mut k = 0;
         while k < self.active.len() {
@@ -604,7 +822,19 @@ impl PushSim {
         let r = self.radius;
         let d = self.dir;
         let n = self.handles.len();
-        let pusher = PusherRect::new(self.at, d, &self.push);
+        let pusher = match self.arm_bounds {
+            None => PusherRect::new(self.at, d, &self.push),
+            // A rectangle holding the arm's footprint wherever the sweep takes it.
+            Some([u0, u1, v0, v1]) => {
+                let (uc, vc) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+                PusherRect {
+                    centre: add(self.at, [uc * d[0] - vc * d[1], uc * d[1] + vc * d[0]]),
+                    dir: d,
+                    half_width: 0.5 * (u1 - u0),
+                    half_length: 0.5 * (v1 - v0),
+                }
+            }
+        };
         let mut free = f64::INFINITY;
         for j in (0..n).filter(|&j| !self.is_carried(j)) {
             let q = self.centre(j);
@@ -628,6 +858,129 @@ impl PushSim {
             .iter()
             .map(|&i| speed_of(self.body(i), self.radius))
             .fold(0.0, f64::max)
+    }
+}
+
+/// Where the pusher is at one physics step.
+struct Stage {
+    /// The tool's (the block's) centre.
+    centre: [f64; 2],
+    /// The block's pose: at the centre, turned to the push direction (for the arm, where
+    /// its bodies enter the world before they take their shapes' centres).
+    pose: Pose,
+    /// The pusher's geometry.
+    pusher: Pusher,
+    /// Arm pushes: each collision shape's centre, projected (empty for the block).
+    centres: Vec<[f64; 2]>,
+}
+
+/// What moves the pusher: the block along its line, or the arm along its timed sweep.
+enum Drive<'a> {
+    Block {
+        plan: &'a PushPlan,
+        length: f64,
+        step_length: f64,
+        angle: f32,
+    },
+    Arm(ArmPusher<'a>),
+}
+
+impl Drive<'_> {
+    /// The pusher after `k` sweep steps.
+    fn stage(&self, k: usize, push: &PushConfig) -> Stage {
+        match self {
+            Drive::Block {
+                length,
+                step_length,
+                ..
+            } => self.block_at((k as f64 * step_length).min(*length), push),
+            Drive::Arm(arm) => arm.stage_at((k as f64 * arm.dt).min(arm.sweep.duration)),
+        }
+    }
+
+    /// The pusher after a jump to step `k` (the block's line unclamped, as it always was).
+    fn jump(&self, k: usize, push: &PushConfig) -> Stage {
+        match self {
+            Drive::Block { step_length, .. } => self.block_at(k as f64 * step_length, push),
+            Drive::Arm(_) => self.stage(k, push),
+        }
+    }
+
+    /// The pusher at the end of the sweep, where it holds while the world settles.
+    fn end(&self, push: &PushConfig) -> Stage {
+        match self {
+            Drive::Block {
+                plan,
+                length,
+                angle,
+                ..
+            } => Stage {
+                centre: plan.end,
+                pose: Pose::new(to_vec(plan.centre_at(*length)), *angle),
+                pusher: Pusher::Rect(PusherRect::new(plan.end, plan.dir, push)),
+                centres: Vec::new(),
+            },
+            Drive::Arm(arm) => arm.stage_at(arm.sweep.duration),
+        }
+    }
+
+    fn block_at(&self, s: f64, push: &PushConfig) -> Stage {
+        let Drive::Block { plan, angle, .. } = self else {
+            unreachable!("block stages come from a block drive")
+        };
+        let centre = plan.centre_at(s);
+        Stage {
+            centre,
+            pose: Pose::new(to_vec(centre), *angle),
+            pusher: Pusher::Rect(PusherRect::new(centre, plan.dir, push)),
+            centres: Vec::new(),
+        }
+    }
+}
+
+impl ArmPusher<'_> {
+    /// The arm `t` seconds into the sweep: the tool's projection and the footprint.
+    fn stage_at(&self, t: f64) -> Stage {
+        let q = self.sweep.config_at(t);
+        let tool = self.robot.fk(&q).translation.vector;
+        let centre = [tool.x, tool.y];
+        let poses = self.robot.shape_poses(&q);
+        let shapes = self.robot.collision().shapes();
+        Stage {
+            centre,
+            pose: Pose::new(to_vec(centre), 0.0),
+            pusher: Pusher::Arm(Footprint::at_poses(shapes, &poses, self.band)),
+            centres: poses
+                .iter()
+                .map(|p| [p.translation.vector.x, p.translation.vector.y])
+                .collect(),
+        }
+    }
+
+    /// The footprint's bounds about the tool along and across `dir` over the sweep's IK
+    /// samples, widened by [`ARM_BOUND_MARGIN`]; `None` if it never reaches the band.
+    fn bounds(&self, dir: [f64; 2]) -> Option<[f64; 4]> {
+        let Path::Cartesian { samples, .. } = &self.sweep.path else {
+            return None;
+        };
+        let mut out: Option<[f64; 4]> = None;
+        for q in samples {
+            let tool = self.robot.fk(q).translation.vector;
+            let fp = Footprint::of(self.robot, q, self.band);
+            if let Some(b) = fp.bounds([tool.x, tool.y], dir) {
+                let e = out.get_or_insert(b);
+                *e = [
+                    e[0].min(b[0]),
+                    e[1].max(b[1]),
+                    e[2].min(b[2]),
+                    e[3].max(b[3]),
+                ];
+            }
+        }
+        out.map(|b| {
+            let m = ARM_BOUND_MARGIN;
+            [b[0] - m, b[1] + m, b[2] - m, b[3] + m]
+        })
     }
 }
 

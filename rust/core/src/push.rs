@@ -55,6 +55,15 @@ pub enum PushInfeasible {
         /// The pushed object.
         index: usize,
     },
+    /// The arm's footprint (`push.model = "arm"`) at the start is empty: no link reaches
+    /// into the object-height band there.
+    #[error(
+        "no link of the arm reaches the object band at the start of the push of object {index}"
+    )]
+    NoContact {
+        /// The pushed object.
+        index: usize,
+    },
     /// The free start is already at or past the end of the sweep (the stop point near
     /// the goal, or contact with the robot base).
     #[error("the sweep of object {index} has no length ({length} m)")]
@@ -205,19 +214,7 @@ pub fn plan_push(
     base_radius: f64,
     push: &PushConfig,
 ) -> Result<PushPlan, PushInfeasible> {
-    let Some(&p) = positions.get(index) else {
-        return Err(PushInfeasible::NoSuchObject {
-            index,
-            count: positions.len(),
-        });
-    };
-    let to_goal = sub(goal, p);
-    let distance = norm(to_goal);
-    if distance <= 1e-12 {
-        return Err(PushInfeasible::AtGoal { index });
-    }
-    let dir = scale(to_goal, 1.0 / distance);
-
+    let (p, dir) = direction(positions, index, goal)?;
     let steps = (MAX_BACKOFF / push.backoff_step).floor() as usize;
     let start = (0..=steps)
         .map(|k| sub(p, scale(dir, k as f64 * push.backoff_step)))
@@ -244,6 +241,26 @@ pub fn plan_push(
         start,
         end: add(start, scale(dir, length)),
     })
+}
+
+/// Object `index`'s centre and the unit push direction from it toward `goal`.
+pub fn direction(
+    positions: &[[f64; 2]],
+    index: usize,
+    goal: [f64; 2],
+) -> Result<([f64; 2], [f64; 2]), PushInfeasible> {
+    let Some(&p) = positions.get(index) else {
+        return Err(PushInfeasible::NoSuchObject {
+            index,
+            count: positions.len(),
+        });
+    };
+    let to_goal = sub(goal, p);
+    let distance = norm(to_goal);
+    if distance <= 1e-12 {
+        return Err(PushInfeasible::AtGoal { index });
+    }
+    Ok((p, scale(to_goal, 1.0 / distance)))
 }
 
 fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {

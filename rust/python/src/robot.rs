@@ -3,11 +3,14 @@
 use crate::config::PyConfig;
 use crate::conv;
 use crate::errors::{guard, ToPyErr};
+use forearm_push_core::footprint::Footprint;
 use forearm_push_core::robot::collision::Geometry;
+use forearm_push_core::robot::sweep_search::{self, Candidate};
 use forearm_push_core::robot::timing::{ActionTiming, Infeasible, Timing};
 use forearm_push_core::robot::trajectory::Path;
 use forearm_push_core::robot::Ur5;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -276,6 +279,131 @@ impl PyUr5 {
                 py,
                 self.timing.pick(conv::point("p", p)?, conv::point("q", q)?),
             )
+        })
+    }
+
+    /// The arm's footprint at joint angles q in the band 0 <= z <= band (the v1 pusher): for
+    /// each collision shape that reaches into the band, a dict with 'link', 'shape' (its
+    /// index in collision_shapes) and 'hull', the (k, 2) convex polygon of its band-clipped
+    /// projection onto the table, counter-clockwise (m).
+    fn footprint<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+        band: f64,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        guard(|| {
+            let q = conv::joints("q", q)?;
+            if !(band.is_finite() && band > 0.0) {
+                return Err(PyValueError::new_err(format!(
+                    "band = {band} must be positive and finite"
+                )));
+            }
+            let robot = self.timing.robot();
+            let shapes = robot.collision().shapes();
+            Footprint::of(robot, &q, band)
+                .slices
+                .iter()
+                .map(|s| {
+                    let d = PyDict::new(py);
+                    d.set_item("link", &*shapes[s.shape].link)?;
+                    d.set_item("shape", s.shape)?;
+                    d.set_item("hull", conv::points_array(py, &s.hull))?;
+                    Ok(d)
+                })
+                .collect()
+        })
+    }
+
+    /// The sweep-pose search: each candidate (rows of push_height, roll, tilt; m, rad) scored
+    /// over the representative pushes (a 4 x 5 grid of tool starts over the config's
+    /// workspace, 8 directions each, 0.15 m) with this UR5's timing settings otherwise, in
+    /// the band 0 <= z <= band. One dict per candidate: 'push_height', 'roll', 'tilt',
+    /// 'pushes', 'feasible', 'touching', 'median_width', 'median_depth',
+    /// 'forearm_clearance', 'links' (link -> feasible pushes it touches in),
+    /// 'forearm_angles' and 'angles' (degrees between push and radial direction), and
+    /// 'branches' (per IK branch at the sweep starts: 'branch', 'reachable', 'free',
+    /// 'elbow_height', 'median_width').
+    #[pyo3(signature = (candidates, band, config=None))]
+    fn sweep_search<'py>(
+        &self,
+        py: Python<'py>,
+        candidates: PyReadonlyArray2<'py, f64>,
+        band: f64,
+        config: Option<PyRef<'_, PyConfig>>,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        guard(|| {
+            let rows = candidates.as_array();
+            let shape = rows.shape().to_vec();
+            if shape[1] != 3 || rows.iter().any(|v| !v.is_finite()) {
+                return Err(PyValueError::new_err(format!(
+                    "candidates must be a finite (k, 3) array of push_height, roll, tilt; got                      shape {shape:?}"
+                )));
+            }
+            if !(band.is_finite() && band > 0.0) {
+                return Err(PyValueError::new_err(format!(
+                    "band = {band} must be positive and finite"
+                )));
+            }
+            let cands: Vec<Candidate> = rows
+                .rows()
+                .into_iter()
+                .map(|r| Candidate {
+                    push_height: r[0],
+                    roll: r[1],
+                    tilt: r[2],
+                })
+                .collect();
+            let cfg = config.map(|c| c.inner.clone()).unwrap_or_default();
+            let pushes = sweep_search::representative_pushes(&cfg);
+            let robot = self.timing.robot();
+            let timing = self.timing.config();
+            let (scores, branches) = py.detach(|| {
+                let scores = sweep_search::search(robot, timing, band, &cands, &pushes);
+                let branches: Vec<_> = cands
+                    .iter()
+                    .map(|&c| sweep_search::branches(robot, timing, band, c, &pushes))
+                    .collect();
+                (scores, branches)
+            });
+            let scores = scores.map_err(ToPyErr::to_py)?;
+            scores
+                .iter()
+                .zip(branches)
+                .map(|(s, b)| {
+                    let d = PyDict::new(py);
+                    d.set_item("push_height", s.candidate.push_height)?;
+                    d.set_item("roll", s.candidate.roll)?;
+                    d.set_item("tilt", s.candidate.tilt)?;
+                    d.set_item("pushes", s.pushes)?;
+                    d.set_item("feasible", s.feasible)?;
+                    d.set_item("touching", s.touching)?;
+                    d.set_item("median_width", s.median_width)?;
+                    d.set_item("median_depth", s.median_depth)?;
+                    d.set_item("forearm_clearance", s.forearm_clearance)?;
+                    let links = PyDict::new(py);
+                    for (l, n) in &s.links {
+                        links.set_item(&**l, *n)?;
+                    }
+                    d.set_item("links", links)?;
+                    d.set_item("forearm_angles", s.forearm_angles.clone())?;
+                    d.set_item("angles", s.angles.clone())?;
+                    let rows: Vec<Bound<'py, PyDict>> = b
+                        .iter()
+                        .map(|br| {
+                            let e = PyDict::new(py);
+                            e.set_item("branch", br.branch)?;
+                            e.set_item("reachable", br.reachable)?;
+                            e.set_item("free", br.free)?;
+                            e.set_item("elbow_height", br.elbow_height)?;
+                            e.set_item("median_width", br.median_width)?;
+                            Ok(e)
+                        })
+                        .collect::<PyResult<_>>()?;
+                    d.set_item("branches", rows)?;
+                    Ok(d)
+                })
+                .collect()
         })
     }
 

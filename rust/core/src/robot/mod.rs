@@ -8,6 +8,7 @@
 pub mod collision;
 pub mod fk;
 pub mod ik;
+pub mod sweep_search;
 pub mod timing;
 pub mod trajectory;
 pub mod urdf;

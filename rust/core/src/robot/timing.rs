@@ -10,7 +10,7 @@ use super::collision::Obstacle;
 use super::trajectory::{Path, Segment, Trapezoid};
 use super::{Joints, Ur5};
 use crate::config::TimingConfig;
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::sync::Arc;
 
 /// One motion of an action, in execution order.
@@ -151,12 +151,32 @@ pub fn down_pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
     frame(Vector3::new(x, y, z), tool_x, tool_z)
 }
 
-/// Tool horizontal and aligned with the push direction `d` (tool z = d), tool x down:
-/// the orientation held fixed through a sweep.
-pub fn sweep_pose(x: f64, y: f64, z: f64, d: [f64; 2]) -> Isometry3<f64> {
+/// The orientation held fixed through a sweep along the push direction `d`: tool z = d
+/// and tool x down (the paper's), then turned by `roll` about d and tilted by `tilt`, tool z
+/// pitched below the horizontal about the horizontal axis across d.
+pub fn sweep_pose(x: f64, y: f64, z: f64, d: [f64; 2], roll: f64, tilt: f64) -> Isometry3<f64> {
     let tool_x = Vector3::new(0.0, 0.0, -1.0);
     let tool_z = Vector3::new(d[0], d[1], 0.0);
-    frame(Vector3::new(x, y, z), tool_x, tool_z)
+    let mut pose = frame(Vector3::new(x, y, z), tool_x, tool_z);
+    // Skipped at zero so the paper's pose stays the bit-exact frame above.
+    if roll != 0.0 {
+        pose.rotation *= turn(Vector3::z(), roll);
+    }
+    if tilt != 0.0 {
+        pose.rotation = turn(Vector3::new(-d[1], d[0], 0.0), tilt) * pose.rotation;
+    }
+    pose
+}
+
+/// The rotation by `angle` about the unit `axis` (libm's sincos, for determinism).
+fn turn(axis: Vector3<f64>, angle: f64) -> UnitQuaternion<f64> {
+    let (sin, cos) = libm::sincos(0.5 * angle);
+    UnitQuaternion::new_unchecked(Quaternion::new(
+        cos,
+        axis.x * sin,
+        axis.y * sin,
+        axis.z * sin,
+    ))
 }
 
 fn frame(p: Vector3<f64>, x: Vector3<f64>, z: Vector3<f64>) -> Isometry3<f64> {
@@ -202,6 +222,15 @@ impl Timing {
     /// The config this model was built from.
     pub fn config(&self) -> &TimingConfig {
         &self.cfg
+    }
+
+    /// The arm with the tool in the sweep pose at `c` on the table (push direction `d`), on
+    /// the IK branch nearest home: where a sweep starting there puts the arm, as far as a
+    /// plan needs it before the sweep is timed; `None` if the pose is unreachable.
+    pub fn sweep_config(&self, c: [f64; 2], d: [f64; 2]) -> Option<Joints> {
+        let t = &self.cfg;
+        let pose = sweep_pose(c[0], c[1], t.push_height, d, t.sweep_roll, t.sweep_tilt);
+        self.robot.ik_nearest(&pose, &self.home)
     }
 
     /// Duration of a synchronised joint-space move from `a` to `b` (s).
@@ -549,7 +578,8 @@ impl Timing {
             return Err(Infeasible::DegenerateSweep);
         }
         let d = [dx / length, dy / length];
-        let above = sweep_pose(s[0], s[1], c.push_height + c.approach_height, d);
+        let pose = |x: f64, y: f64, z: f64| sweep_pose(x, y, z, d, c.sweep_roll, c.sweep_tilt);
+        let above = pose(s[0], s[1], c.push_height + c.approach_height);
         let [to, down] = self.approach(
             &self.home,
             Motion::ToApproach,
@@ -560,14 +590,14 @@ impl Timing {
         let rest = |to: Segment, down: Segment| -> Result<ActionTiming, Infeasible> {
             let sweep = self.cartesian(
                 down.end(),
-                |t| sweep_pose(s[0] + dx * t, s[1] + dy * t, c.push_height, d),
+                |t| pose(s[0] + dx * t, s[1] + dy * t, c.push_height),
                 length,
                 c.sweep_samples,
                 Motion::Sweep,
                 Waypoint::Sweep,
             )?;
             let h = c.approach_height;
-            let end = sweep_pose(e[0], e[1], c.push_height, d);
+            let end = pose(e[0], e[1], c.push_height);
             let lift = self.cartesian(
                 sweep.end(),
                 |t| {

@@ -125,6 +125,32 @@ impl Segment {
         }
     }
 
+    /// A Cartesian segment's first `t` seconds (clamped to the segment) as a segment of its
+    /// own: its samples up to `t`, ending at [`Segment::config_at`]`(t)`; `None` for a joint
+    /// move or a hold.
+    pub fn cartesian_until(&self, t: f64) -> Option<Segment> {
+        let Path::Cartesian { samples, times } = &self.path else {
+            return None;
+        };
+        let t = t.clamp(0.0, self.duration);
+        if t >= self.duration {
+            return Some(self.clone());
+        }
+        let k = times.partition_point(|&tk| tk < t);
+        let mut cut_samples = samples[..k].to_vec();
+        let mut cut_times = times[..k].to_vec();
+        cut_samples.push(self.config_at(t));
+        cut_times.push(t);
+        Some(Segment {
+            motion: self.motion,
+            duration: t,
+            path: Path::Cartesian {
+                samples: cut_samples,
+                times: cut_times,
+            },
+        })
+    }
+
     /// The configuration at the segment's start.
     pub fn start(&self) -> Joints {
         match &self.path {

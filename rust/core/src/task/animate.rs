@@ -1,7 +1,6 @@
 //! Frames of the task: the table as it stands, and an action's sweep animated.
 
 use super::{Action, Plan, Task, TaskError};
-use crate::push::PushPlan;
 use crate::render::{Overlay, Renderer};
 use crate::scene::Scene;
 
@@ -46,7 +45,7 @@ impl Task {
             renderer.render_rgb(table, &arm, &overlay, &mut out);
             out
         };
-        let Ok(Plan::Push { sweep, .. }) = outcome.plan else {
+        let Ok(Plan::Push { sweep, timing }) = outcome.plan else {
             let overlay = match outcome.plan {
                 Ok(Plan::Pick { place, .. }) => Overlay::Pick {
                     from: table.positions[action.object],
@@ -60,22 +59,24 @@ impl Task {
         let mut positions = Vec::new();
         Ok((1..=frames)
             .map(|k| {
-                let cut = PushPlan {
-                    end: sweep.centre_at(k as f64 / frames as f64 * sweep.length()),
-                    ..sweep
-                };
+                let fraction = k as f64 / frames as f64;
                 if k == frames {
                     positions.clone_from(&outcome.positions);
                 } else {
-                    self.planar
-                        .sweep(&self.state.scene.positions, &cut, &mut positions);
+                    self.planar.sweep(
+                        &self.state.scene.positions,
+                        &sweep,
+                        &timing,
+                        fraction,
+                        &mut positions,
+                    );
                 }
                 table.positions.clone_from(&positions);
                 let overlay = Overlay::Push {
                     start: sweep.start,
                     end: sweep.end,
                     dir: sweep.dir,
-                    pusher: Some(cut.end),
+                    pusher: Some(sweep.centre_at(fraction * sweep.length())),
                 };
                 image(&table, overlay)
             })

@@ -196,7 +196,7 @@ impl Task {
     }
 
     fn with_engine(model: Arc<Model>, spatial: bool) -> Task {
-        let planar = Planar::new(&model.config);
+        let planar = Planar::new(&model.config, model.timing.robot());
         let spatial = spatial.then(|| Box::new(Spatial::new(&model.config, model.timing.robot())));
         let state = TaskState {
             scene: Scene {

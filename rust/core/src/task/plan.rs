@@ -3,6 +3,8 @@
 //! episode seed and the count of valid steps), cached per state.
 
 use super::{Action, ActionKind, Task};
+use crate::config::PushModel;
+use crate::footprint::{plan_arm_push, to_local};
 use crate::push::{self, PushPlan};
 use crate::robot::timing::{ActionTiming, Infeasible, GRASP_SEGMENTS};
 use crate::scene::{dist, observable, on_table};
@@ -216,19 +218,37 @@ impl Task {
     fn plan_push(&self, i: usize) -> Result<Plan, Invalid> {
         let cfg = self.config();
         let s = &self.state.scene;
-        let sweep = push::plan_push(
-            &s.positions,
-            i,
-            s.goal_of(i),
-            cfg.scene.object_radius,
-            cfg.robot.base_radius,
-            &cfg.push,
-        )
-        .map_err(|reason| Invalid::NoSweep { object: i, reason })?;
-        let p = s.positions[i];
-        let reach = (p[0] - sweep.start[0]) * sweep.dir[0] + (p[1] - sweep.start[1]) * sweep.dir[1]
-            - (0.5 * cfg.push.pusher_width + cfg.scene.object_radius);
-        if sweep.length() <= reach + CONTACT_MARGIN {
+        let no_sweep = |reason| Invalid::NoSweep { object: i, reason };
+        let r = cfg.scene.object_radius;
+        // The pusher's front along the push and its side edges across it, from the tool.
+        let (sweep, front, sides) = match cfg.push.model {
+            PushModel::Paper => {
+                let sweep = push::plan_push(
+                    &s.positions,
+                    i,
+                    s.goal_of(i),
+                    r,
+                    cfg.robot.base_radius,
+                    &cfg.push,
+                )
+                .map_err(no_sweep)?;
+                (sweep, 0.5 * cfg.push.pusher_width, None)
+            }
+            PushModel::Arm => {
+                let plan = plan_arm_push(&s.positions, i, s.goal_of(i), cfg, &self.model.timing)
+                    .map_err(no_sweep)?;
+                let [_, u1, v0, v1] = plan
+                    .start
+                    .bounds(plan.sweep.start, plan.sweep.dir)
+                    .expect("a planned footprint is not empty");
+                (plan.sweep, u1, Some((v0, v1)))
+            }
+        };
+        let [along, across] = to_local(s.positions[i], sweep.start, sweep.dir);
+        let reach = along - (front + r);
+        // The arm's footprint is narrow: an object beside its line is never touched.
+        let beside = sides.is_some_and(|(v0, v1)| across < v0 - r || across > v1 + r);
+        if beside || sweep.length() <= reach + CONTACT_MARGIN {
             return Err(Invalid::SweepMissesObject(i));
         }
         let timing = self

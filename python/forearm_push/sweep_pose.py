@@ -1,0 +1,214 @@
+"""``forearm-push sweep-pose``: search the sweep pose that puts the most of the arm into the
+objects' height band, and report what touches (docs/v1/).
+
+The search itself is the core's (``UR5.sweep_search``): each candidate (tool height, roll about
+the push direction, tilt below the horizontal) is scored over a grid of pushes in the
+workspace. A candidate is eligible when the timing model accepts at least
+``ELIGIBLE_FRACTION`` of the pushes the best-feasible candidate accepts; among the eligible, the
+widest median contact across the push wins, widths within ``WIDTH_TIE`` of the widest counting
+as a tie, which the most pushes with the forearm in the band break (the paper's forearm push),
+then the most feasible pushes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from forearm_push._core import UR5
+from forearm_push.config import config_dict, load_config
+
+#: Tool heights tried (m): from just above the table to well above the paper's 0.07.
+HEIGHTS = (0.03, 0.05, 0.07, 0.09, 0.11)
+#: Rolls about the push direction tried (degrees).
+ROLLS = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0, 180.0)
+#: Tilts of the tool z below the horizontal tried (degrees).
+TILTS = (-15.0, 0.0, 15.0, 30.0, 45.0, 60.0, 75.0)
+#: A candidate must be feasible for this fraction of the pushes the most feasible one is.
+ELIGIBLE_FRACTION = 0.9
+#: Median contact widths closer than this to the widest tie (m).
+WIDTH_TIE = 0.005
+#: Bins of the angle between the push and the radial direction (degrees).
+ANGLE_BINS = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
+
+
+@dataclass
+class Report:
+    """The search's results: every candidate, the paper's pose and the chosen one."""
+
+    band: float
+    candidates: list[dict[str, Any]]
+    paper: dict[str, Any]
+    chosen: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        """The report as JSON-ready data (NaN, the median of no push, as null)."""
+        return _no_nan({
+            "band": self.band,
+            "eligible_fraction": ELIGIBLE_FRACTION,
+            "paper": self.paper,
+            "chosen": self.chosen,
+            "candidates": self.candidates,
+        })
+
+
+def _no_nan(value: Any) -> Any:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_no_nan(v) for v in value]
+    return value
+
+
+def _grid() -> np.ndarray:
+    rows = [
+        (h, math.radians(r), math.radians(t)) for h in HEIGHTS for r in ROLLS for t in TILTS
+    ]
+    return np.array(rows, dtype=np.float64)
+
+
+def _angle_histogram(angles: list[float]) -> list[int]:
+    counts, _ = np.histogram(np.asarray(angles, dtype=np.float64), bins=ANGLE_BINS)
+    return [int(c) for c in counts]
+
+
+def _summary(c: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in c.items() if k not in ("angles", "forearm_angles")}
+    out["roll_deg"] = math.degrees(c["roll"])
+    out["tilt_deg"] = math.degrees(c["tilt"])
+    out["forearm_pushes"] = len(c["forearm_angles"])
+    out["angle_bins_deg"] = list(ANGLE_BINS)
+    out["pushes_per_angle_bin"] = _angle_histogram(c["angles"])
+    out["forearm_pushes_per_angle_bin"] = _angle_histogram(c["forearm_angles"])
+    return out
+
+
+def search(config: str | None = None) -> Report:
+    """Runs the search with the config's robot, timing and object height."""
+    cfg = load_config(config)
+    settings = config_dict(cfg)
+    band = float(settings["scene"]["object_height"])
+    robot = UR5(cfg)
+    results = [_summary(c) for c in robot.sweep_search(_grid(), band, cfg)]
+    t = settings["timing"]
+    paper = next(
+        c
+        for c in results
+        if math.isclose(c["push_height"], t["push_height"])
+        and math.isclose(c["roll"], t["sweep_roll"], abs_tol=1e-12)
+        and math.isclose(c["tilt"], t["sweep_tilt"], abs_tol=1e-12)
+    )
+    most = max(c["feasible"] for c in results)
+    eligible = [c for c in results if c["feasible"] >= ELIGIBLE_FRACTION * most]
+    widest = max(c["median_width"] for c in eligible)
+    tied = [c for c in eligible if c["median_width"] >= widest - WIDTH_TIE]
+    chosen = max(tied, key=lambda c: (c["forearm_pushes"], c["feasible"], c["median_width"]))
+    return Report(band=band, candidates=results, paper=paper, chosen=chosen)
+
+
+def _row(name: str, c: dict[str, Any]) -> str:
+    links = ", ".join(f"{k} {v}" for k, v in sorted(c["links"].items(), key=lambda kv: -kv[1]))
+    return (
+        f"| {name} | {c['push_height']:.2f} | {c['roll_deg']:.0f} | {c['tilt_deg']:.0f} | "
+        f"{c['feasible']}/{c['pushes']} | {c['touching']} | {100 * c['median_width']:.1f} | "
+        f"{100 * c['median_depth']:.1f} | {100 * c['forearm_clearance']:.1f} | "
+        f"{c['forearm_pushes']} | {links} |"
+    )
+
+
+def _cm(metres: float) -> str:
+    return "-" if math.isnan(metres) else f"{100 * metres:.1f}"
+
+
+def markdown(report: Report) -> str:
+    """The short human-readable report."""
+    p, c = report.paper, report.chosen
+    feasible = [x for x in report.candidates if x["feasible"] > 0]
+    top = sorted(feasible, key=lambda x: (-x["median_width"], -x["feasible"]))[:8]
+    lines = [
+        "# The sweep pose of Sort-v1",
+        "",
+        "Written by `forearm-push sweep-pose`. Each candidate (tool height, roll about the push",
+        "direction, tilt of the tool z below the horizontal) is timed on "
+        f"{p['pushes']} pushes (a 4 x 5 grid",
+        "of tool starts over the workspace, 8 directions, 0.15 m each) with the collision-checked",
+        "timing model; the contact is the arm's collision geometry inside the band "
+        f"[0, {report.band:.2f}] m at",
+        "mid-sweep, projected onto the table. Width is across the push, depth along it, medians",
+        "over the feasible pushes; forearm clearance is the median height of the lowest point",
+        "of the forearm's collision cylinder. Links: in how many feasible pushes each has a",
+        "slice in the band.",
+        "",
+        "| pose | height (m) | roll (deg) | tilt (deg) | feasible | touching | width (cm) | "
+        "depth (cm) | forearm clearance (cm) | forearm touches | links |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        _row("paper (v0)", p),
+        _row("chosen (v1)", c),
+        *(_row(f"top {k + 1}", x) for k, x in enumerate(top)),
+        "",
+        f"Eligible: feasible for at least {ELIGIBLE_FRACTION:.0%} of the pushes the most "
+        f"feasible candidate is. Chosen: the widest median contact, widths within "
+        f"{100 * WIDTH_TIE:.1f} cm of it tied, ties to the most pushes with the forearm in the "
+        "band, then the most feasible.",
+        "",
+        "## When the forearm itself touches",
+        "",
+        "Feasible pushes of the chosen pose, and those in which the forearm has a slice in the "
+        "band,",
+        "by the angle between the push direction and the radial direction from the base "
+        "(0: pushing away from the base):",
+        "",
+        "| angle (deg) | pushes | forearm touches |",
+        "|---|---|---|",
+        *(
+            f"| {lo:.0f}-{hi:.0f} | {n} | {m} |"
+            for lo, hi, n, m in zip(
+                ANGLE_BINS[:-1],
+                ANGLE_BINS[1:],
+                c["pushes_per_angle_bin"],
+                c["forearm_pushes_per_angle_bin"],
+                strict=True,
+            )
+        ),
+        "",
+        "Why: the shoulder lift, elbow and wrist 1 axes are parallel and horizontal, so the",
+        "upper arm and the forearm turn in one vertical plane through the shoulder, and the",
+        "forearm's projection on the table is nearly radial. With the wrist 0.25-0.55 m from",
+        "the base, the triangle shoulder-elbow-wrist (0.425 m, 0.392 m) stands in that vertical",
+        "plane with the elbow far above (elbow up) or below (elbow down) the line from the",
+        "shoulder to the wrist, so the forearm meets the band only near the wrist, and only",
+        "when the wrist cluster sits low; the elbow-down branches that would lay it flat put",
+        "the elbow under the table and fail the collision check.",
+        "",
+        "## IK branches at the sweep starts (chosen pose)",
+        "",
+        "Each IK solution alone, by its index in `UR5.ik`'s order (shoulder, wrist, elbow "
+        "branches): starts where it exists within the joint limits, where it also clears the "
+        "table and the base by the margin, its median elbow height and median contact width.",
+        "",
+        "| branch | reachable | collision-free | elbow height (m) | width (cm) |",
+        "|---|---|---|---|---|",
+        *(
+            f"| {b['branch']} | {b['reachable']} | {b['free']} | {b['elbow_height']:.3f} | "
+            f"{_cm(b['median_width'])} |"
+            for b in c["branches"]
+        ),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(config: str | None, out: Path) -> Report:
+    """Runs the search and writes ``sweep_pose.json`` and ``sweep_pose.md`` into ``out``."""
+    report = search(config)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep_pose.json").write_text(json.dumps(report.to_json(), indent=1, allow_nan=False))
+    (out / "sweep_pose.md").write_text(markdown(report))
+    return report

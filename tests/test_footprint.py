@@ -1,0 +1,126 @@
+"""The v1 pusher: the arm's footprint (``UR5.footprint``) at sampled sweep states equals the
+band-clipped projection of its collision shapes, computed here independently from
+``UR5.collision_shapes``: dense points of each shape's surface inside the band, projected,
+and their convex hull."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from forearm_push import load_config
+from forearm_push._core import UR5
+from forearm_push.registration import V1_OVERRIDES
+
+BAND = 0.10
+#: The core inscribes a 24-gon in each cylinder's section: at most r (1 - cos(pi / 24)),
+#: 0.3 mm for the largest shape that reaches the band; the dense sampling here errs by less.
+TOLERANCE = 1.5e-3
+
+
+def hull(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Convex hull, counter-clockwise (gift wrapping: a different method from the core's)."""
+    pts = np.unique(points.round(12), axis=0)
+    start = int(np.lexsort((pts[:, 1], pts[:, 0]))[0])
+    out = [start]
+    while True:
+        p = pts[out[-1]]
+        cand = (out[-1] + 1) % len(pts)
+        for j in range(len(pts)):
+            a, b = pts[cand] - p, pts[j] - p
+            cross = a[0] * b[1] - a[1] * b[0]
+            if cross < 0 or (cross == 0 and b @ b > a @ a):
+                cand = j
+        if cand == start:
+            break
+        out.append(cand)
+    return pts[out]
+
+
+def area(poly: NDArray[np.float64]) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def outside(poly: NDArray[np.float64], p: NDArray[np.float64]) -> float:
+    """How far `p` lies outside the convex counter-clockwise `poly` (<= 0 inside)."""
+    e = np.roll(poly, -1, axis=0) - poly
+    w = p - poly
+    side = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / np.linalg.norm(e, axis=1)
+    return float(side.max())
+
+
+def band_points(shape: dict, band: float) -> NDArray[np.float64]:
+    """Dense surface points of a cylinder inside 0 <= z <= band, projected (xy)."""
+    assert shape["kind"] == "cylinder", shape["kind"]
+    r, length, pose = shape["radius"], shape["length"], shape["pose"]
+    theta = np.linspace(0.0, 2 * np.pi, 721)
+    z = np.linspace(-length / 2, length / 2, 801)
+    side = np.stack(
+        np.broadcast_arrays(
+            r * np.cos(theta)[:, None], r * np.sin(theta)[:, None], z[None, :]
+        ),
+        axis=-1,
+    ).reshape(-1, 3)
+    rho = np.linspace(0.0, r, 41)
+    caps = [
+        np.stack(
+            np.broadcast_arrays(
+                rho[:, None] * np.cos(theta), rho[:, None] * np.sin(theta), np.full(1, zc)
+            ),
+            axis=-1,
+        ).reshape(-1, 3)
+        for zc in (-length / 2, length / 2)
+    ]
+    local = np.concatenate([side, *caps])
+    world = local @ pose[:3, :3].T + pose[:3, 3]
+    keep = (world[:, 2] >= 0.0) & (world[:, 2] <= band)
+    return world[keep, :2]
+
+
+def sweep_states(ur5: UR5) -> list[NDArray[np.float64]]:
+    """IK samples of the sweeps of a few pushes across the workspace."""
+    states = []
+    for s, e in [
+        ((-0.50, -0.20), (-0.35, 0.05)),
+        ((-0.30, 0.25), (-0.45, 0.00)),
+        ((-0.40, 0.00), (-0.40, 0.25)),
+        ((-0.55, 0.10), (-0.30, 0.10)),
+    ]:
+        t = ur5.push_time(np.array(s), np.array(e))
+        assert t["feasible"], t
+        sweep = t["path"][[name for name, _ in t["segments"]].index("sweep")]
+        states.extend(sweep[:: len(sweep) // 3])
+    return states
+
+
+@pytest.mark.parametrize("overrides", [{}, V1_OVERRIDES], ids=["paper_pose", "v1_pose"])
+def test_the_footprint_is_the_band_clipped_projection_of_the_shapes(overrides: dict) -> None:
+    ur5 = UR5(load_config(**{k: v for k, v in overrides.items() if k != "push.model"}))
+    checked = 0
+    for q in sweep_states(ur5):
+        slices = {s["shape"]: s for s in ur5.footprint(q, BAND)}
+        for k, shape in enumerate(ur5.collision_shapes(q)):
+            pts = band_points(shape, BAND)
+            if len(pts) < 3 or area(hull(pts)) < 1e-6:
+                # Nothing, or a sliver, in the band: the core has no slice or a sliver.
+                assert k not in slices or area(slices[k]["hull"]) < 1e-4, shape["link"]
+                continue
+            assert k in slices, f"{shape['link']} reaches the band but has no slice"
+            core = slices[k]["hull"]
+            assert slices[k]["link"] == shape["link"]
+            assert area(core) > 0, "counter-clockwise"
+            ours = hull(pts)
+            # Every point of the shape in the band is inside the core's polygon, and every
+            # corner of the core's polygon is on the shape's band part.
+            assert max(outside(core, p) for p in ours) < TOLERANCE
+            assert max(outside(ours, p) for p in core) < TOLERANCE
+            checked += 1
+    assert checked >= 8, checked
+
+
+def test_bad_band_raises() -> None:
+    ur5 = UR5()
+    with pytest.raises(ValueError, match="band = -1"):
+        ur5.footprint(ur5.home, -1.0)
