@@ -48,7 +48,16 @@ LOOP_BOUNDS: list[tuple[str, Any, str]] = [
 ]
 
 
-@pytest.mark.parametrize(("key", "value", "rule"), LOOP_BOUNDS)
+#: The sweep pose's angles (Sort-v1's search), each bounded on both sides.
+POSE_BOUNDS: list[tuple[str, Any, str]] = [
+    ("timing.sweep_roll", 4.0, r"in \[-3.14159\d*, 3.14159\d*\] rad"),
+    ("timing.sweep_roll", -4.0, r"in \[-3.14159\d*, 3.14159\d*\] rad"),
+    ("timing.sweep_tilt", 2.0, r"in \[-1.5707\d*, 1.5707\d*\] rad"),
+    ("timing.sweep_tilt", -2.0, r"in \[-1.5707\d*, 1.5707\d*\] rad"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "rule"), LOOP_BOUNDS + POSE_BOUNDS)
 def test_loop_counts_out_of_range_raise_naming_the_key(key: str, value: Any, rule: str) -> None:
     with pytest.raises(ConfigError, match=rf"`{key}(\[\d\])?` = .*out of range: {rule}"):
         gym.make(ID, **{key: value})

@@ -29,9 +29,7 @@ def observe(env: ForearmPushSortEnv, rng: np.random.Generator) -> None:
                 env.get_state()
 
 
-def rollout(
-    seed: int, steps: int, observer: int | None, env_id: str = ID
-) -> list[bytes]:
+def rollout(seed: int, steps: int, observer: int | None, env_id: str = ID) -> list[bytes]:
     """Uniformly random actions over the whole space (most are invalid: empty slots, sorted
     objects), resetting finished episodes; observed at random when ``observer`` is given."""
     env = gym.make(env_id, max_steps=10**6).unwrapped

@@ -17,24 +17,35 @@ BAND = 0.10
 #: The core inscribes a 24-gon in each cylinder's section: at most r (1 - cos(pi / 24)),
 #: 0.3 mm for the largest shape that reaches the band; the dense sampling here errs by less.
 TOLERANCE = 1.5e-3
+#: The links that stay at the mount (moved by the shoulder joints only), which the footprint
+#: leaves out (forearm_push_core::footprint::PUSHING_FROM_JOINT).
+MOUNT_LINKS = {"base_link_inertia", "shoulder_link", "upper_arm_link"}
 
 
 def hull(points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Convex hull, counter-clockwise (gift wrapping: a different method from the core's)."""
-    pts = np.unique(points.round(12), axis=0)
+    """Convex hull, counter-clockwise (gift wrapping by smallest left turn: a different
+    method from the core's monotone chain)."""
+    # Only points extreme in some direction can be corners: keep those (1 degree apart).
+    dirs = np.linspace(0.0, 2 * np.pi, 360, endpoint=False)
+    keep = set()
+    for chunk in np.array_split(dirs, 10):
+        proj = points @ np.stack([np.cos(chunk), np.sin(chunk)])
+        keep.update(np.argmax(proj, axis=0).tolist())
+    pts = np.unique(points[sorted(keep)].round(12), axis=0)
     start = int(np.lexsort((pts[:, 1], pts[:, 0]))[0])
     out = [start]
-    while True:
-        p = pts[out[-1]]
-        cand = (out[-1] + 1) % len(pts)
-        for j in range(len(pts)):
-            a, b = pts[cand] - p, pts[j] - p
-            cross = a[0] * b[1] - a[1] * b[0]
-            if cross < 0 or (cross == 0 and b @ b > a @ a):
-                cand = j
-        if cand == start:
+    heading = 1.5 * np.pi  # arriving at the leftmost point going down: the hull turns left
+    while len(out) <= len(pts):
+        v = pts - pts[out[-1]]
+        length = np.hypot(v[:, 0], v[:, 1])
+        turn = np.mod(np.arctan2(v[:, 1], v[:, 0]) - heading, 2 * np.pi)
+        turn[length == 0] = np.inf
+        best = np.flatnonzero(turn <= turn.min() + 1e-12)
+        nxt = int(best[np.argmax(length[best])])
+        if nxt == start:
             break
-        out.append(cand)
+        heading = float(np.arctan2(v[nxt, 1], v[nxt, 0]))
+        out.append(nxt)
     return pts[out]
 
 
@@ -55,12 +66,11 @@ def band_points(shape: dict, band: float) -> NDArray[np.float64]:
     """Dense surface points of a cylinder inside 0 <= z <= band, projected (xy)."""
     assert shape["kind"] == "cylinder", shape["kind"]
     r, length, pose = shape["radius"], shape["length"], shape["pose"]
-    theta = np.linspace(0.0, 2 * np.pi, 721)
-    z = np.linspace(-length / 2, length / 2, 801)
+    theta = np.linspace(0.0, 2 * np.pi, 181)
+    z = np.linspace(-length / 2, length / 2, 401)
+    # (1 mm and 2 degrees apart: the sagitta of 2 degrees on the 4.5 cm wrist is 7 micrometres.)
     side = np.stack(
-        np.broadcast_arrays(
-            r * np.cos(theta)[:, None], r * np.sin(theta)[:, None], z[None, :]
-        ),
+        np.broadcast_arrays(r * np.cos(theta)[:, None], r * np.sin(theta)[:, None], z[None, :]),
         axis=-1,
     ).reshape(-1, 3)
     rho = np.linspace(0.0, r, 41)
@@ -102,6 +112,10 @@ def test_the_footprint_is_the_band_clipped_projection_of_the_shapes(overrides: d
     for q in sweep_states(ur5):
         slices = {s["shape"]: s for s in ur5.footprint(q, BAND)}
         for k, shape in enumerate(ur5.collision_shapes(q)):
+            if shape["link"] in MOUNT_LINKS:
+                # Not the pusher: the 2D world's base obstacle stands for them.
+                assert k not in slices
+                continue
             pts = band_points(shape, BAND)
             if len(pts) < 3 or area(hull(pts)) < 1e-6:
                 # Nothing, or a sliver, in the band: the core has no slice or a sliver.

@@ -95,9 +95,7 @@ def run_singles(steps: int, env_id: str = ID) -> list[tuple[bytes, ...]]:
     return out
 
 
-@pytest.mark.parametrize(
-    ("env_id", "steps"), [(ID, 500), (forearm_push.registration.SORT_V1, 200)]
-)
+@pytest.mark.parametrize(("env_id", "steps"), [(ID, 500), (forearm_push.registration.SORT_V1, 200)])
 def test_batch_matches_single_envs_bit_for_bit_on_any_thread_count(env_id: str, steps: int) -> None:
     one, two = run_vector(1, steps, env_id), run_vector(2, steps, env_id)
     assert one == two

@@ -48,13 +48,15 @@ class Report:
 
     def to_json(self) -> dict[str, Any]:
         """The report as JSON-ready data (NaN, the median of no push, as null)."""
-        return _no_nan({
-            "band": self.band,
-            "eligible_fraction": ELIGIBLE_FRACTION,
-            "paper": self.paper,
-            "chosen": self.chosen,
-            "candidates": self.candidates,
-        })
+        return _no_nan(
+            {
+                "band": self.band,
+                "eligible_fraction": ELIGIBLE_FRACTION,
+                "paper": self.paper,
+                "chosen": self.chosen,
+                "candidates": self.candidates,
+            }
+        )
 
 
 def _no_nan(value: Any) -> Any:
@@ -68,9 +70,7 @@ def _no_nan(value: Any) -> Any:
 
 
 def _grid() -> np.ndarray:
-    rows = [
-        (h, math.radians(r), math.radians(t)) for h in HEIGHTS for r in ROLLS for t in TILTS
-    ]
+    rows = [(h, math.radians(r), math.radians(t)) for h in HEIGHTS for r in ROLLS for t in TILTS]
     return np.array(rows, dtype=np.float64)
 
 

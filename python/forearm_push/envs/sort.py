@@ -163,9 +163,27 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     stable-baselines3, ``forearm_push.sb3.SortVecEnv`` is the same batch with same-step
     autoreset.
 
+    ## Versions
+
+    ``forearm_push/Sort-v0`` pushes with the paper's abstraction: a 0.32 x 0.08 m block
+    centred on the tool (``push.model = "paper"``). ``forearm_push/Sort-v1`` pushes with the
+    arm's own geometry (``push.model = "arm"``): at each physics step the 2D pusher is the
+    arm's collision shapes (forearm, wrist links, any gripper) inside the object-height band
+    ``[0, scene.object_height]``, projected onto the table at the configuration of the
+    IK-tracked sweep at that instant, one rapier2d body per link slice. The back-off and its
+    1.25x clearance check, the sweep's end, the masks, ``predict()`` and the planners use
+    that footprint. v1 sweeps in the pose ``forearm-push sweep-pose`` chose (tool 0.03 m
+    above the table, rolled -135 degrees about the push direction and tilted 60 degrees
+    down: ``timing.push_height``, ``timing.sweep_roll``, ``timing.sweep_tilt``), which
+    brings the forearm into the band; the paper's pose puts only the wrist there. Both ids
+    take the same arguments; ``forearm_push.registration.V1_OVERRIDES`` (and
+    ``configs/v1.toml``) are what v1 changes.
+
     ## Version History
 
-    * v0: Initial version.
+    * v0: Initial version (the paper's block pusher); its actions are collision-checked
+      against the table and the base with the arm's URDF shapes.
+    * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012

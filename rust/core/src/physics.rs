@@ -270,10 +270,6 @@ impl PushSim {
         speed: f64,
         out: &mut Vec<[f64; 2]>,
     ) -> PushOutcome {
-        assert!(
-            speed > 0.0 && speed.is_finite(),
-            "the pusher speed must be positive"
-        );
         let length = plan.length();
         let step_length = speed * self.world.integration_parameters.dt as f64;
         let steps = (length / step_length).ceil() as usize;
@@ -307,10 +303,6 @@ impl PushSim {
         speed: f64,
         out: &mut Vec<[f64; 2]>,
     ) -> PushOutcome {
-        assert!(
-            speed > 0.0 && speed.is_finite(),
-            "the pusher speed must be positive"
-        );
         let dt = self.world.integration_parameters.dt as f64;
         let steps = (sweep.duration / dt).ceil() as usize;
         let arm = ArmPusher {
@@ -333,6 +325,10 @@ impl PushSim {
         out: &mut Vec<[f64; 2]>,
     ) -> PushOutcome {
         assert!(positions.len() <= 64, "at most 64 objects");
+        assert!(
+            speed > 0.0 && speed.is_finite(),
+            "the pusher speed must be positive"
+        );
         self.reset(positions, plan, speed);
         self.insert_pusher(drive, plan);
         let step_length = speed * self.world.integration_parameters.dt as f64;

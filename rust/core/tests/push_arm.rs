@@ -14,7 +14,7 @@
 //! go. The tests below assert what holds: the medians, and the typical push's overlap.
 
 use forearm_push_core::config::{Config, PushModel};
-use forearm_push_core::physics::PushSim;
+use forearm_push_core::physics::{PushOutcome, PushSim};
 use forearm_push_core::robot::timing::{Motion, Timing};
 use forearm_push_core::robot::trajectory::Segment;
 use forearm_push_core::robot::Ur5;
@@ -73,6 +73,23 @@ fn reset_pushes(model: &Arc<Model>, seeds: u64) -> Vec<ArmPush> {
     out
 }
 
+/// Simulates `p` with `sim` (built from `m`'s config or a variant of it) into `out`.
+fn simulate(sim: &mut PushSim, m: &Model, p: &ArmPush, out: &mut Vec<[f64; 2]>) -> PushOutcome {
+    let (band, speed) = (
+        m.config.scene.object_height,
+        m.config.timing.cartesian_speed,
+    );
+    sim.simulate_arm(
+        &p.positions,
+        &p.plan,
+        &p.sweep,
+        m.timing.robot(),
+        band,
+        speed,
+        out,
+    )
+}
+
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
@@ -86,24 +103,11 @@ fn quantile(values: &mut [f64], q: f64) -> f64 {
 fn arm_pushes_exist_and_the_pushed_object_moves() {
     let m = model(arm_config());
     let pushes = reset_pushes(&m, 20);
-    let robot = m.timing.robot();
-    let (band, speed) = (
-        m.config.scene.object_height,
-        m.config.timing.cartesian_speed,
-    );
     let mut sim = PushSim::new(&m.config);
     let mut out = Vec::new();
     let mut moved = 0;
     for p in &pushes {
-        let o = sim.simulate_arm(
-            &p.positions,
-            &p.plan,
-            &p.sweep,
-            robot,
-            band,
-            speed,
-            &mut out,
-        );
+        let o = simulate(&mut sim, &m, p, &mut out);
         moved += o.is_moved(p.index) as usize;
     }
     println!(
@@ -122,24 +126,11 @@ fn arm_pushes_exist_and_the_pushed_object_moves() {
 #[test]
 fn the_typical_arm_push_overlaps_its_objects_by_under_two_millimetres() {
     let m = model(arm_config());
-    let robot = m.timing.robot();
-    let (band, speed) = (
-        m.config.scene.object_height,
-        m.config.timing.cartesian_speed,
-    );
     let mut sim = PushSim::new(&m.config);
     let mut out = Vec::new();
     let mut depths = Vec::new();
-    for p in reset_pushes(&m, 40) {
-        let o = sim.simulate_arm(
-            &p.positions,
-            &p.plan,
-            &p.sweep,
-            robot,
-            band,
-            speed,
-            &mut out,
-        );
+    for p in &reset_pushes(&m, 40) {
+        let o = simulate(&mut sim, &m, p, &mut out);
         depths.push(o.max_penetration);
     }
     let n = depths.len();
@@ -161,34 +152,13 @@ fn arm_final_positions_match_a_ten_times_finer_step() {
     let m = model(arm_config());
     let mut fine_config = m.config.clone();
     fine_config.physics.dt /= 10.0;
-    let robot = m.timing.robot();
-    let (band, speed) = (
-        m.config.scene.object_height,
-        m.config.timing.cartesian_speed,
-    );
     let mut sim = PushSim::new(&m.config);
     let mut fine = PushSim::new(&fine_config);
     let (mut out, mut fine_out) = (Vec::new(), Vec::new());
     let (mut errors, mut pushed) = (Vec::new(), Vec::new());
     for p in reset_pushes(&m, 30).iter().take(80) {
-        sim.simulate_arm(
-            &p.positions,
-            &p.plan,
-            &p.sweep,
-            robot,
-            band,
-            speed,
-            &mut out,
-        );
-        fine.simulate_arm(
-            &p.positions,
-            &p.plan,
-            &p.sweep,
-            robot,
-            band,
-            speed,
-            &mut fine_out,
-        );
+        simulate(&mut sim, &m, p, &mut out);
+        simulate(&mut fine, &m, p, &mut fine_out);
         for (i, (a, b)) in out.iter().zip(&fine_out).enumerate() {
             errors.push(dist(*a, *b));
             if i == p.index {
@@ -219,24 +189,11 @@ fn arm_final_positions_match_a_ten_times_finer_step() {
 #[test]
 fn arm_pushes_are_deterministic_on_a_reused_simulator() {
     let m = model(arm_config());
-    let robot = m.timing.robot();
-    let (band, speed) = (
-        m.config.scene.object_height,
-        m.config.timing.cartesian_speed,
-    );
     let mut reused = PushSim::new(&m.config);
     let (mut a, mut b) = (Vec::new(), Vec::new());
     for p in reset_pushes(&m, 10) {
-        let x = reused.simulate_arm(&p.positions, &p.plan, &p.sweep, robot, band, speed, &mut a);
-        let y = PushSim::new(&m.config).simulate_arm(
-            &p.positions,
-            &p.plan,
-            &p.sweep,
-            robot,
-            band,
-            speed,
-            &mut b,
-        );
+        let x = simulate(&mut reused, &m, &p, &mut a);
+        let y = simulate(&mut PushSim::new(&m.config), &m, &p, &mut b);
         assert_eq!(x, y);
         assert_eq!(a, b);
     }

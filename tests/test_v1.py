@@ -1,0 +1,73 @@
+"""Sort-v1: the arm's footprint as the pusher, in the sweep pose the search chose."""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from forearm_push import ConfigError, load_config
+from forearm_push._core import SortCore
+from forearm_push.cli import main
+from forearm_push.config import config_dict
+from forearm_push.registration import SORT_V0, SORT_V1, V1_OVERRIDES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_configs_v1_toml_holds_the_registered_overrides() -> None:
+    table = tomllib.loads((ROOT / "configs" / "v1.toml").read_text())
+    flat = {f"{s}.{k}": v for s, keys in table.items() for k, v in keys.items()}
+    assert flat == V1_OVERRIDES
+    v1 = config_dict(gym.make(SORT_V1).unwrapped.config)
+    v0 = config_dict(gym.make(SORT_V0).unwrapped.config)
+    assert v1["push"]["model"] == "arm" and v0["push"]["model"] == "paper"
+    assert (v0["timing"]["sweep_roll"], v0["timing"]["sweep_tilt"]) == (0.0, 0.0)
+
+
+def test_the_arm_touches_one_object_where_the_block_sweeps_three() -> None:
+    # Object 1 pushed along +y toward its goal; objects 0 and 2 beside its line, within the
+    # block's 0.32 m but off the side of the arm's footprint that trails the tool.
+    positions = np.array([[-0.28, -0.15], [-0.40, -0.15], [-0.22, -0.08]])
+    colors = np.array([0, 1, 0])
+    goals = np.array([[-0.40, -0.30], [-0.40, 0.20]])
+    moved = {}
+    for name, overrides in (("v0", {}), ("v1", V1_OVERRIDES)):
+        core = SortCore(load_config(**overrides))
+        core.reset_to(positions, colors, goals, 0)
+        before = core.positions  # as stored: float32-rounded
+        outcome = core.predict(core.slots + 1)
+        assert outcome["action_valid"], outcome
+        moved[name] = outcome["moved"]
+        after = outcome["positions"]
+        # The pushed object goes toward its goal either way.
+        assert after[1, 1] - positions[1, 1] > 0.2
+        if name == "v1":
+            np.testing.assert_array_equal(after[[0, 2]], before[[0, 2]])
+    assert moved == {"v0": [0, 1, 2], "v1": [1]}
+
+
+def test_an_unknown_push_model_is_refused_by_name() -> None:
+    with pytest.raises(ConfigError, match="model"):
+        gym.make(SORT_V0, **{"push.model": "block"})
+
+
+def test_sweep_pose_command_writes_its_report(tmp_path: Path) -> None:
+    assert main(["sweep-pose", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "sweep_pose.json").read_text())
+    chosen, paper = report["chosen"], report["paper"]
+    assert (paper["roll"], paper["tilt"], paper["push_height"]) == (0.0, 0.0, 0.07)
+    assert chosen["push_height"] == V1_OVERRIDES["timing.push_height"]
+    assert math.isclose(chosen["roll"], V1_OVERRIDES["timing.sweep_roll"])
+    assert math.isclose(chosen["tilt"], V1_OVERRIDES["timing.sweep_tilt"])
+    # The paper's pose puts only the wrist cluster in the band; the chosen one the forearm too.
+    assert paper["forearm_pushes"] == 0 and "forearm_link" not in paper["links"]
+    assert chosen["forearm_pushes"] > 0 and chosen["median_width"] > paper["median_width"]
+    assert (tmp_path / "sweep_pose.md").read_text().startswith("# The sweep pose of Sort-v1")
+    committed = json.loads((ROOT / "docs" / "v1" / "sweep_pose.json").read_text())
+    assert committed == report
