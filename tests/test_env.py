@@ -27,9 +27,11 @@ def random_valid(env: ForearmPushSortEnv, rng: np.random.Generator) -> int:
 
 @pytest.mark.parametrize("env_id", VERSIONS)
 def test_check_env_passes_without_warnings(env_id: str) -> None:
+    # Made outside: gym.make calls Sort-v0 "out of date" beside Sort-v1 (registration.py).
+    env = gym.make(env_id).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(env_id).unwrapped, skip_render_check=True)
+        check_env(env, skip_render_check=True)
 
 
 def test_spaces_follow_the_slots(env: ForearmPushSortEnv) -> None:
@@ -359,9 +361,10 @@ def test_max_steps_sets_the_step_limit_through_gym_make() -> None:
     for step in range(1, 61):
         _, _, terminated, truncated, _ = vec.step(np.full(2, 9))
         assert not terminated.any() and truncated.all() == (step == 60)
+    limited = gym.make(ID, max_steps=60).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ID, max_steps=60).unwrapped, skip_render_check=True)
+        check_env(limited, skip_render_check=True)
 
 
 def test_exceptions_live_in_forearm_push_and_pickle() -> None:

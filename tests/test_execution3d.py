@@ -27,9 +27,11 @@ def test_the_key_is_validated_by_name() -> None:
 
 
 def test_check_env_is_clean_in_3d() -> None:
+    # Made outside: gym.make calls Sort-v0 "out of date" beside Sort-v1 (registration.py).
+    env = gym.make(ID, execution="3d", n_objects=[3, 4]).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ID, execution="3d", n_objects=[3, 4]).unwrapped, skip_render_check=True)
+        check_env(env, skip_render_check=True)
 
 
 def valid_actions(env: gym.Env[Any, Any], rng: np.random.Generator, steps: int) -> list[int]:
