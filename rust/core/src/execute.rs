@@ -9,7 +9,7 @@ use crate::config::{Config, PushModel};
 use crate::physics::PushSim;
 use crate::physics3d::{Report, Spatial};
 use crate::push::PushPlan;
-use crate::robot::timing::{ActionTiming, Motion};
+use crate::robot::timing::ActionTiming;
 use crate::robot::Ur5;
 use crate::scene::Scene;
 use crate::task::{Action, Plan};
@@ -72,9 +72,7 @@ impl Planar {
             }
             Some((robot, band)) => {
                 let cut = timing
-                    .segments
-                    .iter()
-                    .find(|s| s.motion == Motion::Sweep)
+                    .sweep()
                     .and_then(|s| s.cartesian_until(fraction * s.duration))
                     .expect("a push has a Cartesian sweep");
                 self.sim

@@ -21,8 +21,12 @@
 //! them): the picture is a schematic in which no object is ever hidden, so the pixel at an
 //! object's centre is always that object's colour.
 
-use crate::config::{Config, PushConfig};
+use crate::config::{Config, PushConfig, PushModel};
+use crate::footprint::Footprint;
 use crate::push::pusher_corners;
+use crate::robot::timing::Timing;
+use crate::robot::trajectory::{self, Segment};
+use crate::robot::Ur5;
 use crate::scene::{dist, Color, Scene};
 use nalgebra::Isometry3;
 use tiny_skia::{
@@ -48,6 +52,12 @@ pub enum RenderError {
         /// The height asked for.
         height: u32,
     },
+    /// Under `push.model = "arm"`, the config's robot could not be loaded.
+    #[error("cannot load the robot whose footprint the frames draw: {0}")]
+    Robot(String),
+    /// Under `push.model = "arm"`, the config's timing model could not be built.
+    #[error("cannot build the timing model whose pushes the frames draw: {0}")]
+    Timing(String),
 }
 
 /// What the last action did, drawn over the table.
@@ -64,15 +74,21 @@ pub enum Overlay {
         to: [f64; 2],
     },
     /// A forearm sweep: the line swept by the pusher centre and the pusher footprint at
-    /// both ends (dashed at the end), plus the pusher itself while animating.
+    /// both ends (dashed at the end), plus the pusher itself while animating. The pusher
+    /// is the config's: the paper's block (`push.model = "paper"`), or the arm's
+    /// band-clipped footprint ([`Footprint::of`], drawn as its slices) with the arm where
+    /// the push's timing ([`Timing::push`] from `start` to `end`, as planned and executed)
+    /// has it when the tool is at the point (`push.model = "arm"`: the points are then the
+    /// tool's, and `dir` only says whether footprints are drawn).
     Push {
-        /// Pusher centre at the start of the sweep (m).
+        /// Pusher centre (arm: tool position) at the start of the sweep (m).
         start: [f64; 2],
-        /// Pusher centre at the end of the sweep (m).
+        /// Pusher centre (arm: tool position) at the end of the sweep (m).
         end: [f64; 2],
         /// Push direction; normalised here, a zero vector draws no footprints.
         dir: [f64; 2],
-        /// The pusher's current centre while animating (m), drawn filled.
+        /// The pusher's current centre (arm: tool position) while animating (m), drawn
+        /// filled.
         pusher: Option<[f64; 2]>,
     },
 }
@@ -129,17 +145,78 @@ pub struct Renderer {
     goal_radius: f64,
     base_radius: f64,
     push: PushConfig,
+    /// Under `push.model = "arm"`: what places the arm whose footprint is drawn.
+    arm: Option<ArmView>,
+}
+
+/// The arm whose footprint the frames draw (`push.model = "arm"`).
+#[derive(Debug, Clone)]
+struct ArmView {
+    /// The config's timing model, which times every planned push.
+    timing: Timing,
+    /// The object-height band the footprint is cut by (m).
+    band: f64,
+    /// The sweep last drawn: its ends and its timed Cartesian segment (`None` when
+    /// infeasible), kept because the frames of one push ask for it again and again.
+    last: Option<([f64; 2], [f64; 2], Option<Segment>)>,
+}
+
+impl ArmView {
+    /// The footprint with the tool at `c` on the sweep from `start` to `end`, the arm
+    /// where the push's timing ([`Timing::push`], as planned and executed, IK branch
+    /// included) has it then; `None` for an infeasible sweep or a non-finite `c`.
+    fn footprint(&mut self, start: [f64; 2], end: [f64; 2], c: [f64; 2]) -> Option<Footprint> {
+        if !matches!(&self.last, Some((s, e, _)) if *s == start && *e == end) {
+            let sweep = self.timing.push(start, end).ok();
+            self.last = Some((start, end, sweep.and_then(|t| t.sweep().cloned())));
+        }
+        let seg = self.last.as_ref()?.2.as_ref()?;
+        let trajectory::Path::Cartesian { times, .. } = &seg.path else {
+            return None;
+        };
+        let d = [end[0] - start[0], end[1] - start[1]];
+        let along =
+            ((c[0] - start[0]) * d[0] + (c[1] - start[1]) * d[1]) / (d[0] * d[0] + d[1] * d[1]);
+        if !along.is_finite() || times.len() < 2 {
+            return None;
+        }
+        // The samples are evenly spaced along the line: the time the tool passes `c`.
+        let x = along.clamp(0.0, 1.0) * (times.len() - 1) as f64;
+        let k = (x.floor() as usize).min(times.len() - 2);
+        let t = times[k] + (times[k + 1] - times[k]) * (x - k as f64);
+        Some(Footprint::of(
+            self.timing.robot(),
+            &seg.config_at(t),
+            self.band,
+        ))
+    }
 }
 
 impl Renderer {
     /// A renderer of `width` x `height` frames for the table of `config` (see the module
-    /// docs for the view). Fails when a side is zero or above [`MAX_SIZE`].
+    /// docs for the view) and its pusher ([`Overlay::Push`]). Fails when a side is zero or
+    /// above [`MAX_SIZE`], or, under `push.model = "arm"`, when the config's robot or
+    /// timing model cannot be built.
     pub fn new(width: u32, height: u32, config: &Config) -> Result<Renderer, RenderError> {
         let bad = RenderError::BadSize { width, height };
         if width == 0 || height == 0 || width > MAX_SIZE || height > MAX_SIZE {
             return Err(bad);
         }
         let pixmap = Pixmap::new(width, height).ok_or(bad)?;
+        let arm = match config.push.model {
+            PushModel::Paper => None,
+            PushModel::Arm => {
+                let robot = Ur5::from_config(&config.robot)
+                    .map_err(|e| RenderError::Robot(e.to_string()))?;
+                let timing = Timing::new(robot, config.timing.clone())
+                    .map_err(|e| RenderError::Timing(e.to_string()))?;
+                Some(ArmView {
+                    timing,
+                    band: config.scene.object_height,
+                    last: None,
+                })
+            }
+        };
         let s = &config.scene;
         let base = config.robot.base_radius;
         let grow = s.goal_radius + VIEW_MARGIN;
@@ -165,6 +242,7 @@ impl Renderer {
             goal_radius: s.goal_radius,
             base_radius: base,
             push: config.push.clone(),
+            arm,
         })
     }
 
@@ -316,9 +394,22 @@ impl Renderer {
                     return;
                 }
                 let dir = [dir[0] / n, dir[1] / n];
-                let footprint = |c| self.polygon(&pusher_corners(c, dir, &self.push), true);
-                let (at_start, at_end) = (footprint(start), footprint(end));
-                let moving = pusher.and_then(footprint);
+                let (at_start, at_end, moving) = match self.arm.as_mut() {
+                    None => {
+                        let block = |c| self.polygon(&pusher_corners(c, dir, &self.push), true);
+                        (block(start), block(end), pusher.and_then(block))
+                    }
+                    Some(arm) => {
+                        let mut at = |c| arm.footprint(start, end, c);
+                        let footprints = (at(start), at(end), pusher.and_then(at));
+                        let slices = |f: Option<Footprint>| self.slices(&f?);
+                        (
+                            slices(footprints.0),
+                            slices(footprints.1),
+                            slices(footprints.2),
+                        )
+                    }
+                };
                 if let Some(path) = at_start {
                     self.stroke(&path, PUSHER, width, false);
                 }
@@ -354,6 +445,16 @@ impl Renderer {
         }
     }
 
+    /// The slices of `footprint` as one path (all counter-clockwise, so where slices
+    /// overlap they fill once); `None` for an empty footprint or a non-finite point.
+    fn slices(&self, footprint: &Footprint) -> Option<Path> {
+        let mut pb = PathBuilder::new();
+        for slice in &footprint.slices {
+            self.trace(&mut pb, &slice.hull, true);
+        }
+        pb.finish()
+    }
+
     /// Circles of one radius (m) around the finite ones of `centres`, as one path; `None`
     /// when there are none or the radius is not positive.
     fn circles(&self, centres: impl Iterator<Item = [f64; 2]>, radius: f64) -> Option<Path> {
@@ -372,6 +473,12 @@ impl Renderer {
     /// finite (the bounds are then not finite, which `finish` rejects).
     fn polygon(&self, points: &[[f64; 2]], closed: bool) -> Option<Path> {
         let mut pb = PathBuilder::with_capacity(points.len() + 1, points.len());
+        self.trace(&mut pb, points, closed);
+        pb.finish()
+    }
+
+    /// Adds the polyline through `points` (m), closed or open, to `pb` as a new contour.
+    fn trace(&self, pb: &mut PathBuilder, points: &[[f64; 2]], closed: bool) {
         for (i, &p) in points.iter().enumerate() {
             let (c, r) = self.to_pixel(p);
             if i == 0 {
@@ -383,7 +490,6 @@ impl Renderer {
         if closed {
             pb.close();
         }
-        pb.finish()
     }
 
     /// A line width of `metres`, in pixels, at least [`MIN_LINE_PX`].
@@ -642,6 +748,99 @@ mod tests {
         let line_only = render(&mut r, &s, &[], &degenerate);
         assert_ne!(line_only, plain);
         assert_eq!(pixel(&r, &line_only, edge), pixel(&r, &plain, edge));
+    }
+
+    /// Sort-v1's config: the arm's footprint is the pusher.
+    fn v1() -> Config {
+        Config::from_toml_str(include_str!("../../../configs/v1.toml")).unwrap()
+    }
+
+    #[test]
+    fn an_arm_push_draws_the_footprint_not_the_block() {
+        let config = v1();
+        let mut r = Renderer::new(W, H, &config).unwrap();
+        let timing = Timing::new(
+            Ur5::from_config(&config.robot).unwrap(),
+            config.timing.clone(),
+        )
+        .unwrap();
+        let band = config.scene.object_height;
+        let empty = Scene {
+            positions: Vec::new(),
+            colors: Vec::new(),
+            goals: scene().goals,
+        };
+        let dir = [0.0, 1.0];
+        let (start, end) = ([-0.55, -0.35], [-0.55, 0.15]);
+        // The arm at the sweep's middle IK sample, as the push's timing has it.
+        let sweep = timing.push(start, end).unwrap();
+        let trajectory::Path::Cartesian { samples, .. } = &sweep.sweep().unwrap().path else {
+            panic!("a sweep is Cartesian");
+        };
+        let q = samples[samples.len() / 2];
+        let tool = timing.robot().fk(&q).translation.vector;
+        let at = [tool.x, tool.y];
+        let footprint = Footprint::of(timing.robot(), &q, band);
+        assert!(!footprint.is_empty());
+        let block = crate::push::PusherRect::new(at, dir, &config.push);
+        let push = |pusher| Overlay::Push {
+            start,
+            end,
+            dir,
+            pusher,
+        };
+        // The frames with and without the animated pusher differ by it alone.
+        let still = render(&mut r, &empty, &[], &push(None));
+        let moving = render(&mut r, &empty, &[], &push(Some(at)));
+        // Pixel centres farther than this from an outline (m): past half the outline's
+        // width and antialiasing.
+        let clear = 2.0 / r.scale + f64::from(r.line(OVERLAY_M)) / r.scale;
+        let (mut inside, mut block_only) = (0, 0);
+        for row in 0..H {
+            for col in 0..W {
+                // The world point at this pixel's centre.
+                let p = [
+                    r.centre[0] + (f64::from(row) + 0.5 - f64::from(H) / 2.0) / r.scale,
+                    r.centre[1] + (f64::from(col) + 0.5 - f64::from(W) / 2.0) / r.scale,
+                ];
+                let i = (row as usize * W as usize + col as usize) * 3;
+                let (a, b) = (&still[i..i + 3], &moving[i..i + 3]);
+                let d = footprint.signed_distance(p);
+                // Each slice's outline is stroked, inside the footprint too.
+                let off_outlines = footprint
+                    .slices
+                    .iter()
+                    .all(|s| crate::footprint::polygon_signed_distance(&s.hull, p).abs() > clear);
+                if d < 0.0 && off_outlines {
+                    inside += 1;
+                    // The pusher's translucent fill over whatever was there.
+                    let alpha = f64::from(PUSHER_FILL.3) / 255.0;
+                    let fill = [PUSHER_FILL.0, PUSHER_FILL.1, PUSHER_FILL.2];
+                    let tinted = (0..3).all(|k| {
+                        let want = f64::from(a[k]) * (1.0 - alpha) + f64::from(fill[k]) * alpha;
+                        (f64::from(b[k]) - want).abs() <= 2.0
+                    });
+                    assert!(
+                        tinted && a != b,
+                        "{p:?} inside the footprint: {a:?} -> {b:?}"
+                    );
+                } else if d > clear && block.signed_distance(p) < 0.0 {
+                    block_only += 1;
+                    assert_eq!(a, b, "{p:?} in the block, off the footprint");
+                }
+            }
+        }
+        assert!(inside > 20 && block_only > 20, "{inside} {block_only}");
+        // The paper's config draws the block there.
+        let mut paper = Renderer::new(W, H, &Config::default()).unwrap();
+        let still = render(&mut paper, &empty, &[], &push(None));
+        let moving = render(&mut paper, &empty, &[], &push(Some(at)));
+        let outside = [-0.55 + 0.5 * config.push.pusher_length - 0.01, -0.1];
+        assert!(footprint.signed_distance(outside) > clear);
+        assert_ne!(
+            pixel(&paper, &still, outside),
+            pixel(&paper, &moving, outside)
+        );
     }
 
     #[test]

@@ -65,6 +65,11 @@ impl ActionTiming {
         None
     }
 
+    /// The push's Cartesian sweep; `None` for a pick&place.
+    pub fn sweep(&self) -> Option<&Segment> {
+        self.segments.iter().find(|s| s.motion == Motion::Sweep)
+    }
+
     /// The configuration `t` seconds after the action's start (clamped to the action);
     /// `None` for an action without segments.
     pub fn config_at(&self, t: f64) -> Option<Joints> {
