@@ -21,6 +21,9 @@ use forearm_push_core::robot::Ur5;
 use forearm_push_core::task::{Action, ActionKind, Model, Plan, Task};
 use std::sync::Arc;
 
+mod common;
+use common::{quantile, Errors};
+
 /// Sort-v1's config: the arm's footprint in the chosen sweep pose.
 fn arm_config() -> Config {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/v1.toml");
@@ -90,15 +93,6 @@ fn simulate(sim: &mut PushSim, m: &Model, p: &ArmPush, out: &mut Vec<[f64; 2]>) 
     )
 }
 
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
-}
-
-fn quantile(values: &mut [f64], q: f64) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[((values.len() - 1) as f64 * q).round() as usize]
-}
-
 #[test]
 fn arm_pushes_exist_and_the_pushed_object_moves() {
     let m = model(arm_config());
@@ -155,35 +149,18 @@ fn arm_final_positions_match_a_ten_times_finer_step() {
     let mut sim = PushSim::new(&m.config);
     let mut fine = PushSim::new(&fine_config);
     let (mut out, mut fine_out) = (Vec::new(), Vec::new());
-    let (mut errors, mut pushed) = (Vec::new(), Vec::new());
+    let mut errors = Errors::default();
     for p in reset_pushes(&m, 30).iter().take(80) {
         simulate(&mut sim, &m, p, &mut out);
         simulate(&mut fine, &m, p, &mut fine_out);
-        for (i, (a, b)) in out.iter().zip(&fine_out).enumerate() {
-            errors.push(dist(*a, *b));
-            if i == p.index {
-                pushed.push(dist(*a, *b));
-            }
-        }
+        errors.add(&out, &fine_out, p.index);
     }
-    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
-    let mm = |x: f64| x * 1e3;
-    println!(
-        "arm: {} objects: mean {:.3} mm, median {:.3}, p90 {:.3}, max {:.3}; pushed object: \
-         median {:.3}, p90 {:.3}, max {:.3}",
-        errors.len(),
-        mm(mean),
-        mm(quantile(&mut errors, 0.5)),
-        mm(quantile(&mut errors, 0.9)),
-        mm(quantile(&mut errors, 1.0)),
-        mm(quantile(&mut pushed, 0.5)),
-        mm(quantile(&mut pushed, 0.9)),
-        mm(quantile(&mut pushed, 1.0)),
-    );
+    let mean = errors.mean();
+    println!("arm: {}", errors.summary());
     // v0's mean bar (2 mm) is not met: see the module docs.
-    assert!(mean < 5e-3, "mean error {} mm", mm(mean));
-    assert!(quantile(&mut errors, 0.5) < 1e-3);
-    assert!(quantile(&mut pushed, 0.5) < 1.5e-3);
+    assert!(mean < 5e-3, "mean error {} mm", mean * 1e3);
+    assert!(quantile(&mut errors.all, 0.5) < 1e-3);
+    assert!(quantile(&mut errors.pushed, 0.5) < 1.5e-3);
 }
 
 #[test]

@@ -10,9 +10,8 @@ use forearm_push_core::scene::Scene;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
-}
+mod common;
+use common::{dist, quantile, Errors};
 
 /// A push of a scene: centres, the pushed object, its goal and the plan.
 struct Push {
@@ -58,12 +57,6 @@ fn plan(config: &Config, positions: &[[f64; 2]], index: usize, goal: [f64; 2]) -
         &config.push,
     )
     .expect("a feasible push")
-}
-
-/// Quantile `q` of `values` (sorted in place).
-fn quantile(values: &mut [f64], q: f64) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[((values.len() - 1) as f64 * q).round() as usize]
 }
 
 #[test]
@@ -165,37 +158,23 @@ fn final_positions_match_a_ten_times_finer_step() {
     let mut fine = PushSim::new(&fine_config);
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let (mut out, mut fine_out) = (Vec::new(), Vec::new());
-    let (mut errors, mut pushed) = (Vec::new(), Vec::new());
+    let mut errors = Errors::default();
     for k in 0..80 {
         let push = sample_push(&mut rng, &config, 3 + k % 8);
         sim.simulate(&push.positions, &push.plan, speed, &mut out);
         fine.simulate(&push.positions, &push.plan, speed, &mut fine_out);
-        for (i, (a, b)) in out.iter().zip(&fine_out).enumerate() {
-            errors.push(dist(*a, *b));
-            if i == push.index {
-                pushed.push(dist(*a, *b));
-            }
-        }
+        errors.add(&out, &fine_out, push.index);
     }
-    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
-    let mm = |x: f64| x * 1e3;
+    let mean = errors.mean();
     println!(
-        "dt {:.4} s vs {:.5} s, {} objects in 80 pushes: mean {:.3} mm, median {:.3}, p90 {:.3}, \
-         max {:.3}; pushed object: median {:.3}, p90 {:.3}, max {:.3}",
+        "dt {:.4} s vs {:.5} s, 80 pushes, {}",
         config.physics.dt,
         fine_config.physics.dt,
-        errors.len(),
-        mm(mean),
-        mm(quantile(&mut errors, 0.5)),
-        mm(quantile(&mut errors, 0.9)),
-        mm(quantile(&mut errors, 1.0)),
-        mm(quantile(&mut pushed, 0.5)),
-        mm(quantile(&mut pushed, 0.9)),
-        mm(quantile(&mut pushed, 1.0)),
+        errors.summary()
     );
-    assert!(mean < 2e-3, "mean error {} mm", mm(mean));
-    assert!(quantile(&mut errors, 0.5) < 1e-3);
-    assert!(quantile(&mut pushed, 0.5) < 1.5e-3);
+    assert!(mean < 2e-3, "mean error {} mm", mean * 1e3);
+    assert!(quantile(&mut errors.all, 0.5) < 1e-3);
+    assert!(quantile(&mut errors.pushed, 0.5) < 1.5e-3);
 }
 
 #[test]
