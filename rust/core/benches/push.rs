@@ -11,7 +11,7 @@ use forearm_push_core::config::{Config, PushModel};
 use forearm_push_core::footprint::plan_arm_push;
 use forearm_push_core::physics::PushSim;
 use forearm_push_core::push::{plan_push, PushPlan};
-use forearm_push_core::robot::timing::{Motion, Timing};
+use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::trajectory::Segment;
 use forearm_push_core::robot::Ur5;
 use forearm_push_core::scene::Scene;
@@ -92,11 +92,7 @@ fn sample_arm_push(rng: &mut ChaCha8Rng, config: &Config, timing: &Timing, n: us
         let Ok(t) = timing.push(plan.sweep.start, plan.sweep.end) else {
             continue;
         };
-        let sweep = t
-            .segments
-            .into_iter()
-            .find(|s| s.motion == Motion::Sweep)
-            .expect("a push has a sweep");
+        let sweep = t.sweep().expect("a push has a sweep").clone();
         return ArmPush {
             positions: scene.positions,
             plan: plan.sweep,

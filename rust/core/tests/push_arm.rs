@@ -15,7 +15,7 @@
 
 use forearm_push_core::config::{Config, PushModel};
 use forearm_push_core::physics::{PushOutcome, PushSim};
-use forearm_push_core::robot::timing::{Motion, Timing};
+use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::trajectory::Segment;
 use forearm_push_core::robot::Ur5;
 use forearm_push_core::task::{Action, ActionKind, Model, Plan, Task};
@@ -58,12 +58,7 @@ fn reset_pushes(model: &Arc<Model>, seeds: u64) -> Vec<ArmPush> {
                 object,
             };
             if let Ok(Plan::Push { sweep, timing }) = task.plan(action) {
-                let segment = timing
-                    .segments
-                    .iter()
-                    .find(|s| s.motion == Motion::Sweep)
-                    .unwrap()
-                    .clone();
+                let segment = timing.sweep().expect("a push has a sweep").clone();
                 out.push(ArmPush {
                     positions: task.scene().positions.clone(),
                     index: object,

@@ -161,12 +161,7 @@ pub fn evaluate(
         let Ok(t) = timing.push(line.start, line.end) else {
             continue;
         };
-        let Some(Path::Cartesian { samples, .. }) = t
-            .segments
-            .iter()
-            .find(|s| s.motion == super::timing::Motion::Sweep)
-            .map(|s| &s.path)
-        else {
+        let Some(Path::Cartesian { samples, .. }) = t.sweep().map(|s| &s.path) else {
             continue;
         };
         let q: Joints = samples[samples.len() / 2];
