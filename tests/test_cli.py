@@ -31,6 +31,22 @@ def test_bench_writes_its_numbers(tmp_path: Path) -> None:
     assert set(result["overheads"]) >= {"env_overhead_us", "vector_per_env_step_us_n64"}
 
 
+def test_bench_measures_the_config_it_is_given(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "3d.toml"
+    config.write_text('[physics]\nexecution = "3d"\n')
+    path = tmp_path / "bench.json"
+    args = ["bench", "--counts", "3", "--num-envs", "2", "--seconds", "0.05"]
+    assert main([*args, "--config", str(config), "--json", str(path)]) == 0
+    (row,) = json.loads(path.read_text())["rows"]
+    assert all(value > 0 for value in row.values())
+    # The envs are built from the file: a bad value in it is the user's error.
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[physics]\nexecution = "4d"\n')
+    assert "execution" in error_of([*args, "--config", str(bad)], capsys)
+
+
 def error_of(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     """The one-line error of a user mistake; the exit code must be 2."""
     with pytest.raises(SystemExit) as exit_:

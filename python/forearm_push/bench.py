@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from forearm_push._core import TaskState
+from forearm_push.config import ConfigLike
 from forearm_push.policies import GreedyPolicy
 from forearm_push.registration import SORT_V0
 from forearm_push.vector import SortVectorEnv
@@ -36,8 +37,8 @@ def rate(run: Callable[[], int], seconds: float) -> float:
     return steps / elapsed
 
 
-def single_env(n: int, seconds: float) -> float:
-    env = gym.make(SORT_V0, n_objects=[n, n]).unwrapped
+def single_env(n: int, seconds: float, config: ConfigLike = None) -> float:
+    env = gym.make(SORT_V0, config=config, n_objects=[n, n]).unwrapped
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -51,9 +52,14 @@ def single_env(n: int, seconds: float) -> float:
 
 
 def batch_env(
-    n: int, num_envs: int, threads: int, seconds: float, obs_mode: str = "state"
+    n: int,
+    num_envs: int,
+    threads: int,
+    seconds: float,
+    obs_mode: str = "state",
+    config: ConfigLike = None,
 ) -> float:
-    env = SortVectorEnv(num_envs, threads=threads, n_objects=[n, n], obs_mode=obs_mode)
+    env = SortVectorEnv(num_envs, config, threads=threads, n_objects=[n, n], obs_mode=obs_mode)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -64,7 +70,7 @@ def batch_env(
     return rate(run, seconds)
 
 
-def async_env(n: int, num_envs: int, seconds: float) -> float:
+def async_env(n: int, num_envs: int, seconds: float, config: ConfigLike = None) -> float:
     # make_vec hands the workers the env's spec, whose entry point imports forearm_push: a
     # worker started by "spawn" (macOS, or after importing torchrl) has no registry otherwise.
     env = gym.make_vec(
@@ -72,6 +78,7 @@ def async_env(n: int, num_envs: int, seconds: float) -> float:
         num_envs,
         vectorization_mode="async",
         vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP},
+        config=config,
         n_objects=[n, n],
     )
     try:
@@ -88,15 +95,15 @@ def async_env(n: int, num_envs: int, seconds: float) -> float:
         env.close()
 
 
-def overheads(seconds: float) -> dict[str, float]:
+def overheads(seconds: float, config: ConfigLike = None) -> dict[str, float]:
     """Microseconds per step of the Python layers on a masked action (the core does nothing
     but charge the penalty), against the core's own call."""
-    env = gym.make(SORT_V0, n_objects=[3, 3]).unwrapped
+    env = gym.make(SORT_V0, config=config, n_objects=[3, 3]).unwrapped
     env.reset(seed=0)
     empty = env.slots - 1  # an empty slot: always masked
     core_rate = rate(lambda: (env._core.step(empty), 1)[1], seconds)
     env_rate = rate(lambda: (env.step(empty), 1)[1], seconds)
-    vec = SortVectorEnv(64, n_objects=[3, 3], max_steps=10**6)
+    vec = SortVectorEnv(64, config, n_objects=[3, 3], max_steps=10**6)
     vec.reset(seed=0)
     actions = np.full(64, empty, dtype=np.int64)
     vec_rate = rate(lambda: (vec.step(actions), 64)[1], seconds)
@@ -108,9 +115,9 @@ def overheads(seconds: float) -> dict[str, float]:
     }
 
 
-def greedy(n: int, batch: int, seconds: float) -> tuple[float, float]:
+def greedy(n: int, batch: int, seconds: float, config: ConfigLike = None) -> tuple[float, float]:
     """Greedy decisions/s, one observation at a time and as a batch."""
-    env = gym.make(SORT_V0, n_objects=[n, n])
+    env = gym.make(SORT_V0, config=config, n_objects=[n, n])
     obs = np.stack([env.reset(seed=s)[0] for s in range(batch)])
     policy = GreedyPolicy()
     single = rate(lambda: (policy.predict(obs[0]), 1)[1], seconds)
@@ -224,9 +231,11 @@ def soak(steps: int, num_envs: int = 16, seed: int = 0, **overrides: Any) -> dic
     return out
 
 
-def soak_main(steps: int, num_envs: int, json_path: str | None) -> dict[str, Any]:
-    """Run the soak, print its table, optionally write JSON."""
-    result = soak(steps, num_envs)
+def soak_main(
+    steps: int, num_envs: int, json_path: str | None, config: ConfigLike = None
+) -> dict[str, Any]:
+    """Run the soak on the env config ``config``, print its table, optionally write JSON."""
+    result = soak(steps, num_envs, config=config)
     table = Table(title=f"soak: {steps} env steps (RSS in MiB)")
     for title in ("part", "steps", "steps/s", "start", "after warm-up", "end", "max", "growth"):
         table.add_column(title, justify="right")
@@ -255,29 +264,36 @@ def soak_main(steps: int, num_envs: int, json_path: str | None) -> dict[str, Any
     return result
 
 
-def main(counts: list[int], num_envs: int, seconds: float, json_path: str | None) -> dict[str, Any]:
-    """Measure, print a table, optionally write JSON."""
+def main(
+    counts: list[int],
+    num_envs: int,
+    seconds: float,
+    json_path: str | None,
+    config: ConfigLike = None,
+) -> dict[str, Any]:
+    """Measure on the env config ``config`` (e.g. a TOML file with ``physics.execution =
+    "3d"``; default the paper's), print a table, optionally write JSON."""
     rows = []
     for n in counts:
-        one = batch_env(n, num_envs, 1, seconds)
-        two = batch_env(n, num_envs, 2, seconds)
-        pixels = batch_env(n, num_envs, 2, seconds, obs_mode="pixels")
-        g1, gb = greedy(n, num_envs, seconds)
+        one = batch_env(n, num_envs, 1, seconds, config=config)
+        two = batch_env(n, num_envs, 2, seconds, config=config)
+        pixels = batch_env(n, num_envs, 2, seconds, obs_mode="pixels", config=config)
+        g1, gb = greedy(n, num_envs, seconds, config)
         rows.append({
             "n": n,
-            "single_env_steps_per_s": single_env(n, seconds),
+            "single_env_steps_per_s": single_env(n, seconds, config),
             "batch_1_thread_steps_per_s": one,
             "batch_2_threads_steps_per_s": two,
             "thread_scaling": two / one,
             "batch_2_threads_pixels_steps_per_s": pixels,
             "pixels_vs_state": pixels / two,
-            "async_2_workers_steps_per_s": async_env(n, 2, seconds),
+            "async_2_workers_steps_per_s": async_env(n, 2, seconds, config),
             "greedy_decisions_per_s": g1,
             "greedy_batched_decisions_per_s": gb,
         })  # fmt: skip
     for r in rows:
         r["batch_vs_async"] = r["batch_2_threads_steps_per_s"] / r["async_2_workers_steps_per_s"]
-    result = {"num_envs": num_envs, "rows": rows, "overheads": overheads(seconds)}
+    result = {"num_envs": num_envs, "rows": rows, "overheads": overheads(seconds, config)}
     table = Table(title=f"random valid actions, batch of {num_envs} envs")
     table.add_column("what")
     for r in rows:

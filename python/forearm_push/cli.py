@@ -345,6 +345,7 @@ def parser() -> Parser:
     p_bench.add_argument(
         "--json", type=_json_path, default=None, help="also write the numbers here"
     )
+    p_bench.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)
     p_bench.add_argument(
         "--soak",
         type=POSITIVE,
@@ -408,9 +409,9 @@ def run(args: argparse.Namespace) -> int:
         from forearm_push import bench
 
         if args.soak is not None:
-            bench.soak_main(args.soak, args.num_envs, args.json)
+            bench.soak_main(args.soak, args.num_envs, args.json, args.config)
         else:
-            bench.main(args.counts, args.num_envs, args.seconds, args.json)
+            bench.main(args.counts, args.num_envs, args.seconds, args.json, args.config)
         return 0
     if args.command == "crosscheck":
         return crosscheck(args)
