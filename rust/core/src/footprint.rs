@@ -19,6 +19,7 @@ use crate::robot::collision::{Geometry, LinkShape};
 use crate::robot::timing::Timing;
 use crate::robot::{Joints, Ur5};
 use nalgebra::{Isometry3, Point3, Vector3};
+use std::sync::LazyLock;
 
 /// Surface lines sampled on a cylinder (and points on a disc).
 pub const GENERATORS: usize = 24;
@@ -31,6 +32,11 @@ pub const GENERATORS: usize = 24;
 /// [`crate::robot::collision`]).
 pub const PUSHING_FROM_JOINT: usize = 3;
 
+/// Margin (m) by which a slice's bounding box must be farther than a distance for the
+/// slice to be skipped: far above how much the rounding of the two distances can differ
+/// (about 1e-16 m at the table's scale).
+const BOUND_SLACK: f64 = 1e-9;
+
 /// One primitive's part of the footprint.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Slice {
@@ -38,6 +44,44 @@ pub struct Slice {
     pub shape: usize,
     /// Its band-clipped projection: a convex polygon, counter-clockwise (m, world frame).
     pub hull: Vec<[f64; 2]>,
+    /// The hull's bounding box `[x_min, x_max, y_min, y_max]` (m).
+    bounds: [f64; 4],
+}
+
+impl Slice {
+    fn new(shape: usize, hull: Vec<[f64; 2]>) -> Slice {
+        let bounds = hull.iter().fold(
+            [
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |b, p| {
+                [
+                    b[0].min(p[0]),
+                    b[1].max(p[0]),
+                    b[2].min(p[1]),
+                    b[3].max(p[1]),
+                ]
+            },
+        );
+        Slice {
+            shape,
+            hull,
+            bounds,
+        }
+    }
+
+    /// Signed distance from `p` to the bounding box: no more than the distance to the hull,
+    /// which the box holds.
+    fn box_distance(&self, p: [f64; 2]) -> f64 {
+        let [x0, x1, y0, y1] = self.bounds;
+        let qx = (x0 - p[0]).max(p[0] - x1);
+        let qy = (y0 - p[1]).max(p[1] - y1);
+        let (ox, oy) = (qx.max(0.0), qy.max(0.0));
+        (ox * ox + oy * oy).sqrt() + qx.max(qy).min(0.0)
+    }
 }
 
 /// The arm's footprint on the table at one configuration: one convex slice per primitive
@@ -67,7 +111,7 @@ impl Footprint {
                 points.clear();
                 clip_points(&shape.geometry, pose, band, &mut points);
                 let hull = convex_hull(&mut points);
-                (hull.len() >= 3).then_some(Slice { shape: k, hull })
+                (hull.len() >= 3).then(|| Slice::new(k, hull))
             })
             .collect();
         Footprint { slices }
@@ -81,10 +125,49 @@ impl Footprint {
     /// Signed distance from `p` to the footprint (m): positive outside every slice, negative
     /// inside one (minus the depth); infinite for an empty footprint.
     pub fn signed_distance(&self, p: [f64; 2]) -> f64 {
-        self.slices
-            .iter()
-            .map(|s| polygon_signed_distance(&s.hull, p))
-            .fold(f64::INFINITY, f64::min)
+        self.min_distance(p, f64::NEG_INFINITY, f64::INFINITY)
+    }
+
+    /// [`Footprint::signed_distance`] if it is at most `limit` (m), `None` if it is more
+    /// than `limit` by over [`BOUND_SLACK`] (in between, either): a caller comparing the
+    /// distance with `limit` decides as on the distance itself, without measuring the slices
+    /// whose boxes are beyond `limit`.
+    pub fn signed_distance_within(&self, p: [f64; 2], limit: f64) -> Option<f64> {
+        let limit = limit + BOUND_SLACK;
+        let d = self.min_distance(p, f64::NEG_INFINITY, limit);
+        (d <= limit).then_some(d)
+    }
+
+    /// The smallest of the slices' signed distances from `p`, measuring as few slices as
+    /// that takes: the nearest box's first, then those whose boxes could hold something
+    /// nearer, stopping at one within `floor`. It is exact when at most `limit` and above
+    /// `floor`, at most `floor` when the exact one is, and more than `limit` (infinite if
+    /// no slice is measured) when the exact one is.
+    fn min_distance(&self, p: [f64; 2], floor: f64, limit: f64) -> f64 {
+        let nearest_box = (0..self.slices.len())
+            .map(|k| (k, self.slices[k].box_distance(p)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((first, _)) = nearest_box else {
+            return f64::INFINITY;
+        };
+        let order = std::iter::once(first).chain((0..self.slices.len()).filter(|&k| k != first));
+        let mut best = f64::INFINITY;
+        for s in order.map(|k| &self.slices[k]) {
+            // The box is no farther than the slice (but for rounding): a box beyond what is
+            // wanted hides no nearer slice.
+            if s.box_distance(p) - BOUND_SLACK > best.min(limit) {
+                continue;
+            }
+            // Inside a slice the distance is negative: within any floor from 0 up.
+            if floor >= 0.0 && polygon_contains(&s.hull, p) {
+                return floor;
+            }
+            best = best.min(polygon_signed_distance(&s.hull, p));
+            if best <= floor {
+                break;
+            }
+        }
+        best
     }
 
     /// How deep a disk of radius `radius` at `p` overlaps the footprint (m): positive when
@@ -93,14 +176,16 @@ impl Footprint {
         radius - self.signed_distance(p)
     }
 
-    /// How far this footprint reaches outside `before` (m): the largest distance from a
-    /// vertex of its slices to `before`, 0 when every vertex is inside it.
-    pub fn reach_beyond(&self, before: &Footprint) -> f64 {
+    /// The larger of `floor` (m) and how far this footprint reaches outside `before` (m):
+    /// the largest distance from a vertex of its slices to `before`, 0 when every vertex is
+    /// inside it. Vertices within `floor` of `before` are not measured exactly.
+    pub fn reach_beyond(&self, before: &Footprint, floor: f64) -> f64 {
         self.slices
             .iter()
             .flat_map(|s| &s.hull)
-            .map(|&p| before.signed_distance(p).max(0.0))
-            .fold(0.0, f64::max)
+            .fold(floor.max(0.0), |reach, &p| {
+                reach.max(before.min_distance(p, reach, f64::INFINITY))
+            })
     }
 
     /// The bounds `[u_min, u_max, v_min, v_max]` of the footprint in the frame at `origin`
@@ -136,10 +221,7 @@ impl Footprint {
             slices: self
                 .slices
                 .iter()
-                .map(|s| Slice {
-                    shape: s.shape,
-                    hull: s.hull.iter().map(|&p| f(p)).collect(),
-                })
+                .map(|s| Slice::new(s.shape, s.hull.iter().map(|&p| f(p)).collect()))
                 .collect(),
         }
     }
@@ -196,10 +278,10 @@ pub fn plan_arm_push(
             c[1] + uc * dir[1] + vc * dir[0],
         ];
         let copy = fp.scaled(centre, push.clearance_scale);
-        let free = copy.signed_distance([0.0, 0.0]) > base_radius
-            && positions
-                .iter()
-                .all(|&o| copy.signed_distance(o) > object_radius);
+        let clear =
+            |o: [f64; 2], gap: f64| copy.signed_distance_within(o, gap).is_none_or(|d| d > gap);
+        let free =
+            clear([0.0, 0.0], base_radius) && positions.iter().all(|&o| clear(o, object_radius));
         if free {
             found = Some((c, fp, uc));
             break;
@@ -297,7 +379,7 @@ fn cylinder_points(
     let e2 = pose.rotation * Vector3::y();
     let (a, b) = (c - axis * half_length, c + axis * half_length);
     for k in 0..GENERATORS {
-        let (sin, cos) = libm::sincos(std::f64::consts::TAU * k as f64 / GENERATORS as f64);
+        let (sin, cos) = generator_angles()[k];
         let o = (e1 * cos + e2 * sin) * radius;
         clip_segment(a + o, b + o, band, out);
     }
@@ -336,9 +418,18 @@ fn disc_points(c: Vector3<f64>, radius: f64, band: f64, out: &mut Vec<[f64; 2]>)
     }
     let rho = (radius * radius - dz * dz).sqrt();
     for k in 0..GENERATORS {
-        let (sin, cos) = libm::sincos(std::f64::consts::TAU * k as f64 / GENERATORS as f64);
+        let (sin, cos) = generator_angles()[k];
         out.push([c.x + rho * cos, c.y + rho * sin]);
     }
+}
+
+/// The sine and cosine of the angle of each of the [`GENERATORS`] points around a circle,
+/// computed once (every footprint needs them).
+fn generator_angles() -> &'static [(f64, f64); GENERATORS] {
+    static ANGLES: LazyLock<[(f64, f64); GENERATORS]> = LazyLock::new(|| {
+        std::array::from_fn(|k| libm::sincos(std::f64::consts::TAU * k as f64 / GENERATORS as f64))
+    });
+    &ANGLES
 }
 
 /// Pushes the xy of the ends of the part of segment `a`-`b` with `0 <= z <= band`.
@@ -392,36 +483,181 @@ pub fn convex_hull(points: &mut [[f64; 2]]) -> Vec<[f64; 2]> {
     hull
 }
 
+/// Whether `p` is inside (or on) the convex counter-clockwise polygon `hull`: on no edge's
+/// outer side.
+pub fn polygon_contains(hull: &[[f64; 2]], p: [f64; 2]) -> bool {
+    (0..hull.len()).all(|k| {
+        let (e, w) = polygon_edge(hull, k, p);
+        // The sign of `side` is the cross product's, known without the square root.
+        let cross = w[0] * e[1] - w[1] * e[0];
+        !(cross > 0.0 && side(e, w) > 0.0)
+    })
+}
+
 /// Signed distance from `p` to the convex counter-clockwise polygon `hull`.
+///
+/// Inside, minus the distance to the nearest edge's line; outside, the distance to the
+/// nearest edge, whose length (a `hypot`, the costly part) is taken only for the edges
+/// whose squared length could make it the nearest.
 pub fn polygon_signed_distance(hull: &[[f64; 2]], p: [f64; 2]) -> f64 {
     let n = hull.len();
-    let mut inside = true;
-    let mut nearest = f64::INFINITY;
-    let mut depth = f64::INFINITY;
-    for k in 0..n {
-        let (a, b) = (hull[k], hull[(k + 1) % n]);
-        let e = [b[0] - a[0], b[1] - a[1]];
-        let w = [p[0] - a[0], p[1] - a[1]];
+    if polygon_contains(hull, p) {
+        let depth = (0..n)
+            .map(|k| {
+                let (e, w) = polygon_edge(hull, k, p);
+                -side(e, w)
+            })
+            .fold(f64::INFINITY, f64::min);
+        return -depth;
+    }
+    // `p` less the nearest point of edge k.
+    let offset = |k: usize| {
+        let (e, w) = polygon_edge(hull, k, p);
         let len2 = e[0] * e[0] + e[1] * e[1];
         let t = ((w[0] * e[0] + w[1] * e[1]) / len2).clamp(0.0, 1.0);
-        nearest = nearest.min(libm::hypot(w[0] - e[0] * t, w[1] - e[1] * t));
-        // Outward normal of a counter-clockwise edge: e rotated -90 degrees.
-        let side = (w[0] * e[1] - w[1] * e[0]) / len2.sqrt();
-        if side > 0.0 {
-            inside = false;
-        }
-        depth = depth.min(-side);
-    }
-    if inside {
-        -depth
-    } else {
-        nearest
-    }
+        [w[0] - e[0] * t, w[1] - e[1] * t]
+    };
+    let square = |v: [f64; 2]| v[0] * v[0] + v[1] * v[1];
+    let least = (0..n)
+        .map(|k| square(offset(k)))
+        .fold(f64::INFINITY, f64::min);
+    // A squared length this much above the least (with room for underflow) belongs to an
+    // edge whose `hypot` exceeds the least one's, whatever the rounding.
+    let candidate = least * (1.0 + 1e-9) + 1e-300;
+    (0..n)
+        .map(offset)
+        .filter(|&v| square(v) <= candidate)
+        .map(|v| libm::hypot(v[0], v[1]))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Edge `k` of `hull` (to the next vertex), and `p` from its start.
+fn polygon_edge(hull: &[[f64; 2]], k: usize, p: [f64; 2]) -> ([f64; 2], [f64; 2]) {
+    let (a, b) = (hull[k], hull[(k + 1) % hull.len()]);
+    ([b[0] - a[0], b[1] - a[1]], [p[0] - a[0], p[1] - a[1]])
+}
+
+/// How far `w` (a point from an edge's start) lies along the outward normal of the
+/// counter-clockwise edge `e` (`e` rotated -90 degrees).
+fn side(e: [f64; 2], w: [f64; 2]) -> f64 {
+    (w[0] * e[1] - w[1] * e[0]) / (e[0] * e[0] + e[1] * e[1]).sqrt()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The signed distance measured edge by edge, every edge's `hypot` taken: what
+    /// [`polygon_signed_distance`] must equal bit for bit.
+    fn plain_distance(hull: &[[f64; 2]], p: [f64; 2]) -> f64 {
+        let n = hull.len();
+        let (mut inside, mut nearest, mut depth) = (true, f64::INFINITY, f64::INFINITY);
+        for k in 0..n {
+            let (a, b) = (hull[k], hull[(k + 1) % n]);
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let w = [p[0] - a[0], p[1] - a[1]];
+            let len2 = e[0] * e[0] + e[1] * e[1];
+            let t = ((w[0] * e[0] + w[1] * e[1]) / len2).clamp(0.0, 1.0);
+            nearest = nearest.min(libm::hypot(w[0] - e[0] * t, w[1] - e[1] * t));
+            let side = (w[0] * e[1] - w[1] * e[0]) / len2.sqrt();
+            if side > 0.0 {
+                inside = false;
+            }
+            depth = depth.min(-side);
+        }
+        if inside {
+            -depth
+        } else {
+            nearest
+        }
+    }
+
+    /// The v1 arm's footprint at the tool pose of a sweep at `c` along `dir`.
+    fn arm_footprint(c: [f64; 2], dir: [f64; 2]) -> Footprint {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/v1.toml");
+        let config = Config::from_file(&path).unwrap();
+        let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
+        let q = timing.sweep_config(c, dir).unwrap();
+        let fp = Footprint::of(timing.robot(), &q, config.scene.object_height);
+        assert!(fp.slices.len() >= 2, "{} slices", fp.slices.len());
+        fp
+    }
+
+    /// Points around and inside `fp`, and on its vertices and edges.
+    fn probes(fp: &Footprint, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+        let mut out: Vec<[f64; 2]> = fp.slices.iter().flat_map(|s| s.hull.clone()).collect();
+        for s in &fp.slices {
+            for k in 0..s.hull.len() {
+                let (a, b) = (s.hull[k], s.hull[(k + 1) % s.hull.len()]);
+                let t: f64 = rng.random();
+                out.push([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]);
+            }
+        }
+        let [x0, x1, y0, y1] = fp.bounds([0.0, 0.0], [1.0, 0.0]).unwrap();
+        for _ in 0..2000 {
+            let (u, v): (f64, f64) = (rng.random(), rng.random());
+            out.push([
+                x0 - 0.1 + u * (x1 - x0 + 0.2),
+                y0 - 0.1 + v * (y1 - y0 + 0.2),
+            ]);
+        }
+        out
+    }
+
+    #[test]
+    fn distances_are_bit_identical_to_measuring_every_edge_and_slice() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for c in [[-0.55, -0.2], [-0.55, 0.05]] {
+            let dir = [0.0, 1.0];
+            let fp = arm_footprint(c, dir);
+            for p in probes(&fp, &mut rng) {
+                let plain = fp
+                    .slices
+                    .iter()
+                    .map(|s| plain_distance(&s.hull, p))
+                    .fold(f64::INFINITY, f64::min);
+                for s in &fp.slices {
+                    let d = polygon_signed_distance(&s.hull, p);
+                    assert_eq!(d.to_bits(), plain_distance(&s.hull, p).to_bits(), "{p:?}");
+                    // Inside, minus a depth; outside, a distance.
+                    let sign = if polygon_contains(&s.hull, p) {
+                        -1.0
+                    } else {
+                        1.0
+                    };
+                    assert!(sign * d >= 0.0, "{p:?}");
+                }
+                assert_eq!(fp.signed_distance(p), plain, "{p:?}");
+                for limit in [-0.01, 0.0, 0.03, 0.06, plain, plain - 1e-12] {
+                    match fp.signed_distance_within(p, limit) {
+                        Some(d) => assert!(d == plain && plain <= limit + BOUND_SLACK),
+                        None => assert!(plain > limit, "{p:?} {limit}"),
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reach_beyond_with_a_floor_is_the_larger_of_both() {
+        let dir = [0.0, 1.0];
+        let before = arm_footprint([-0.55, -0.1], dir);
+        for step in [0.0005, 0.002, 0.02] {
+            let next = arm_footprint([-0.55, -0.1 + step], dir);
+            let plain = next
+                .slices
+                .iter()
+                .flat_map(|s| &s.hull)
+                .map(|&p| before.signed_distance(p).max(0.0))
+                .fold(0.0, f64::max);
+            assert!(plain > 0.0);
+            for floor in [0.0, 0.5 * plain, plain, 2.0 * plain] {
+                assert_eq!(next.reach_beyond(&before, floor), plain.max(floor));
+            }
+        }
+    }
 
     #[test]
     fn hull_and_distance_of_a_square() {

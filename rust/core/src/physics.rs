@@ -139,10 +139,13 @@ enum Pusher {
 }
 
 impl Pusher {
-    fn signed_distance(&self, p: [f64; 2]) -> f64 {
+    /// The signed distance from `p` if it is at most `limit` (m); `None` only if it is
+    /// more ([`Footprint::signed_distance_within`]: the arm skips the slices out of reach;
+    /// the block is always measured).
+    fn signed_distance_within(&self, p: [f64; 2], limit: f64) -> Option<f64> {
         match self {
-            Pusher::Rect(r) => r.signed_distance(p),
-            Pusher::Arm(f) => f.signed_distance(p),
+            Pusher::Rect(r) => Some(r.signed_distance(p)),
+            Pusher::Arm(f) => f.signed_distance_within(p, limit),
         }
     }
 }
@@ -350,7 +353,7 @@ impl PushSim {
             let stage = drive.stage(k, &self.push);
             let travel = match (&last, &stage.pusher) {
                 (Some(prev), Pusher::Arm(next)) => match &prev.pusher {
-                    Pusher::Arm(before) => step_length.max(next.reach_beyond(before)),
+                    Pusher::Arm(before) => next.reach_beyond(before, step_length),
                     Pusher::Rect(_) => step_length,
                 },
                 _ => step_length,
@@ -571,10 +574,14 @@ impl PushSim {
         self.place(stage, false);
         self.world.step();
         self.at = stage.centre;
+        let r = self.radius;
         for i in 0..self.handles.len() {
             if self.handles[i].is_some() || self.is_carried(i) {
-                let depth = self.radius - pusher.signed_distance(self.centre(i));
-                outcome.max_penetration = outcome.max_penetration.max(depth);
+                // Only a distance under `r - max_penetration` can deepen the overlap.
+                let limit = r - outcome.max_penetration;
+                if let Some(d) = pusher.signed_distance_within(self.centre(i), limit) {
+                    outcome.max_penetration = outcome.max_penetration.max(r - d);
+                }
             }
         }
         self.deactivate_resting(pusher);
@@ -640,7 +647,9 @@ impl PushSim {
                                 && dist(self.centre(m), p) < reach + 2.0 * travel
                         })
                 } else {
-                    pusher.signed_distance(p) - r < ACTIVATION_GAP + travel
+                    pusher
+                        .signed_distance_within(p, r + ACTIVATION_GAP + travel)
+                        .is_some_and(|d| d - r < ACTIVATION_GAP + travel)
                         || (0..n).any(|m| {
                             self.reach_of(m, travel)
                                 .is_some_and(|extra| dist(self.centre(m), p) < reach + extra)
@@ -745,7 +754,9 @@ impl PushSim {
             let i = self.active[k];
             let p = self.centre(i);
             let resting = is_at_rest(self.body(i), r)
-                && pusher.signed_distance(p) - r > DEACTIVATION_GAP
+                && pusher
+                    .signed_distance_within(p, r + DEACTIVATION_GAP)
+                    .is_none_or(|d| d - r > DEACTIVATION_GAP)
                 && (0..self.handles.len()).all(|m| {
                     m == i
                         || self.reach_of(m, 0.0).is_none()
