@@ -111,6 +111,56 @@ pub struct PushOutcome {
     pub moved: u64,
     /// Whether every speed fell below `physics.settle_speed` within `physics.settle_time`.
     pub settled: bool,
+    /// What of the table the result depends on.
+    pub influence: Influence,
+}
+
+/// What a push's result read of the table, for [`crate::push_memo`]: the objects that
+/// entered the world, and a zone holding every point at which a standing object could have
+/// turned a test of the simulation (an activation, a rider's neighbours, a free-travel
+/// jump). Any other object was read only as far from everything.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Influence {
+    /// Bit `i` is set when object `i` entered the world.
+    pub entered: u64,
+    /// `[u_min, u_max, v_min, v_max]` in the frame at the sweep's start, `u` along its
+    /// direction, `v` that turned +90 degrees (empty while `u_min > u_max`).
+    pub zone: [f64; 4],
+}
+
+impl Influence {
+    const NONE: Influence = Influence {
+        entered: 0,
+        zone: [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ],
+    };
+
+    /// Whether object `i` entered the world.
+    pub fn entered(&self, i: usize) -> bool {
+        i < 64 && self.entered >> i & 1 == 1
+    }
+
+    /// Whether `p` is in the zone of the push `plan`, widened by `slack` (m).
+    pub fn zone_holds(&self, p: [f64; 2], plan: &PushPlan, slack: f64) -> bool {
+        let [u, v] = to_local(p, plan.start, plan.dir);
+        let [u0, u1, v0, v1] = self.zone;
+        u >= u0 - slack && u <= u1 + slack && v >= v0 - slack && v <= v1 + slack
+    }
+
+    /// Widens the zone to the local box `b` grown by `radius`.
+    fn note_box(&mut self, b: [f64; 4], radius: f64) {
+        let z = &mut self.zone;
+        *z = [
+            z[0].min(b[0] - radius),
+            z[1].max(b[1] + radius),
+            z[2].min(b[2] - radius),
+            z[3].max(b[3] + radius),
+        ];
+    }
 }
 
 impl PushOutcome {
@@ -197,6 +247,10 @@ pub struct PushSim {
     dir: [f64; 2],
     /// The pusher's speed (0 once the sweep has ended).
     speed: f64,
+    /// The sweep's start, the origin of the influence zone's frame.
+    origin: [f64; 2],
+    /// What the push has read of the table so far.
+    influence: Influence,
     push: PushConfig,
     radius: f64,
     mass: f64,
@@ -245,6 +299,8 @@ impl PushSim {
             at: [0.0; 2],
             dir: [1.0, 0.0],
             speed: 0.0,
+            origin: [0.0; 2],
+            influence: Influence::NONE,
             push: config.push.clone(),
             radius: r,
             mass: m,
@@ -339,6 +395,7 @@ impl PushSim {
             max_penetration: 0.0,
             moved: 0,
             settled: false,
+            influence: Influence::NONE,
         };
         let mut k = 0;
         // The arm's links can outpace the tool (its joints turn as it moves): the reach of a
@@ -363,7 +420,9 @@ impl PushSim {
             if !shortcuts {
                 continue;
             }
-            let Some(free) = self.free_travel() else {
+            // A jump of `steps - 2 - k` or more is cut there: what lies further never counts.
+            let limit = (steps - 1 - k) as f64 * step_length;
+            let Some(free) = self.free_travel(limit) else {
                 continue;
             };
             let jump = ((free / step_length).floor() as usize).min(steps - 2 - k);
@@ -387,6 +446,7 @@ impl PushSim {
             outcome.settle_steps += 1;
         }
         outcome.settled = self.max_speed() < self.settle_speed;
+        outcome.influence = self.influence;
 
         out.clear();
         for (i, &p) in positions.iter().enumerate() {
@@ -557,6 +617,8 @@ impl PushSim {
         self.at = plan.start;
         self.dir = plan.dir;
         self.speed = speed;
+        self.origin = plan.start;
+        self.influence = Influence::NONE;
     }
 
     /// One physics step with the pusher moving to `stage`, `travel` from where it is:
@@ -623,10 +685,18 @@ impl PushSim {
         let r = self.radius;
         let reach = 2.0 * r + ACTIVATION_GAP;
         let n = self.handles.len();
+        self.note_pusher(pusher, r + ACTIVATION_GAP + travel);
         // An object entering can bring others in: repeat until nothing changes.
         let mut changed = true;
         while changed {
             changed = false;
+            // Every pass starts with what moves as the last pass left it: one mover's
+            // state before and after it entered are both noted.
+            for m in 0..n {
+                if let Some(extra) = self.reach_of(m, travel) {
+                    self.note(self.centre(m), reach + extra);
+                }
+            }
             for j in 0..n {
                 if self.handles[j].is_some() {
                     continue;
@@ -657,6 +727,7 @@ impl PushSim {
     /// Puts object `j` into the world where it stands (a carried rider where the pusher
     /// carries it, moving with it), with its table-friction joint.
     fn insert(&mut self, j: usize) {
+        self.influence.entered |= 1 << j;
         let p = self.centre(j);
         let v = if self.is_carried(j) {
             to_vec([self.speed * self.dir[0], self.speed * self.dir[1]])
@@ -795,6 +866,9 @@ impl PushSim {
         let carry = (0..self.handles.len())
             .filter(|&i| riders >> i & 1 == 1 && alone(i))
             .fold(0u64, |mask, i| mask | 1 << i);
+        for i in (0..self.handles.len()).filter(|&i| riders >> i & 1 == 1) {
+            self.note(self.centre(i), 2.0 * r + DEACTIVATION_GAP);
+        }
         let mut k = 0;
         while k < self.active.len() {
             let i = self.active[k];
@@ -810,8 +884,9 @@ impl PushSim {
 
     /// If nothing in the world moves but the pusher, how far the pusher and its carried
     /// riders can go before one of them comes within [`ACTIVATION_GAP`] of something
-    /// standing still (a rider also of the robot base).
-    fn free_travel(&self) -> Option<f64> {
+    /// standing still (a rider also of the robot base); distances past `limit` may come
+    /// out as any other past it.
+    fn free_travel(&mut self, limit: f64) -> Option<f64> {
         if self.active.iter().any(|&i| self.reach_of(i, 0.0).is_some()) {
             return None;
         }
@@ -831,6 +906,21 @@ impl PushSim {
                 }
             }
         };
+        let ahead = PusherRect {
+            centre: add(pusher.centre, [limit * d[0], limit * d[1]]),
+            ..pusher
+        };
+        for rect in [pusher, ahead] {
+            self.note_pusher(&Pusher::Rect(rect), r + ACTIVATION_GAP);
+        }
+        for i in 0..n {
+            if self.is_carried(i) {
+                let c = self.centre(i);
+                for p in [c, add(c, [limit * d[0], limit * d[1]])] {
+                    self.note(p, 2.0 * r + ACTIVATION_GAP);
+                }
+            }
+        }
         let mut free = f64::INFINITY;
         for j in (0..n).filter(|&j| !self.is_carried(j)) {
             let q = self.centre(j);
@@ -846,6 +936,28 @@ impl PushSim {
             free = free.min(ray_travel(self.centre(i), [0.0, 0.0], d, reach));
         }
         Some(free)
+    }
+
+    /// Widens the influence zone to the disk of `radius` about `p`.
+    fn note(&mut self, p: [f64; 2], radius: f64) {
+        let [u, v] = to_local(p, self.origin, self.dir);
+        self.influence.note_box([u, u, v, v], radius);
+    }
+
+    /// Widens the influence zone to the pusher grown by `radius`.
+    fn note_pusher(&mut self, pusher: &Pusher, radius: f64) {
+        let bounds = match pusher {
+            Pusher::Rect(rect) => rect.corners().iter().fold(None, |b: Option<[f64; 4]>, &c| {
+                let [u, v] = to_local(c, self.origin, self.dir);
+                Some(b.map_or([u, u, v, v], |e| {
+                    [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)]
+                }))
+            }),
+            Pusher::Arm(footprint) => footprint.bounds(self.origin, self.dir),
+        };
+        if let Some(b) = bounds {
+            self.influence.note_box(b, radius);
+        }
     }
 
     /// Largest speed in the world, a disk's spin counted as its rim speed (m/s).
