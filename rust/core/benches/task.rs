@@ -1,13 +1,15 @@
-//! Env steps and planner decisions at n = 3, 6, 10 objects.
+//! Env steps and planner decisions at n = 3, 6, 10 objects: one cold decision (nothing
+//! remembered from an earlier one), and the mean decision along whole episodes.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use forearm_push_core::config::Config;
 use forearm_push_core::planner::{MctsParams, Planner, PlannerKind};
 use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::Ur5;
-use forearm_push_core::task::{Model, Task};
+use forearm_push_core::task::{Model, Status, Task};
 use std::hint::black_box;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 fn model(n: usize) -> Arc<Model> {
     model_with(n, true)
@@ -73,6 +75,18 @@ fn steps(c: &mut Criterion) {
     group.finish();
 }
 
+/// Time of `iters` decisions on `obs`, the memo emptied (untimed) before each.
+fn cold(planner: &mut Planner, obs: &[f32], iters: u64) -> Duration {
+    let mut total = Duration::ZERO;
+    for _ in 0..iters {
+        planner.clear_memo();
+        let start = Instant::now();
+        black_box(planner.decide(obs).unwrap());
+        total += start.elapsed();
+    }
+    total
+}
+
 fn decisions(c: &mut Criterion) {
     let mut group = c.benchmark_group("decision");
     group.sample_size(20);
@@ -89,14 +103,65 @@ fn decisions(c: &mut Criterion) {
             // The default budget (100 simulations).
             ("mcts", PlannerKind::Mcts(MctsParams::default())),
         ] {
+            // Cold: the memo of push outcomes is emptied before every decision, so the same
+            // observation decided again costs what a first one does.
             let mut planner = Planner::new(model(n), kind, 0).unwrap();
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
-                b.iter(|| black_box(planner.decide(&obs).unwrap()))
+                b.iter_custom(|iters| cold(&mut planner, &obs, iters))
             });
             let mut unchecked = Planner::new(model_with(n, false), kind, 0).unwrap();
             let label = format!("{name}_unchecked");
             group.bench_with_input(BenchmarkId::new(label, n), &n, |b, _| {
-                b.iter(|| black_box(unchecked.decide(&obs).unwrap()))
+                b.iter_custom(|iters| cold(&mut unchecked, &obs, iters))
+            });
+        }
+    }
+    group.finish();
+}
+
+/// Episodes benchmarked per object count, cycled over.
+const EPISODE_SEEDS: u64 = 4;
+
+/// The mean decision along a whole episode (what a user of the planner sees): each
+/// iteration plays one episode (seeds cycled over [`EPISODE_SEEDS`]) with a fresh memo and
+/// counts only the time spent deciding, divided by the episode's decisions.
+fn episodes(c: &mut Criterion) {
+    let mut group = c.benchmark_group("episode");
+    group.sample_size(10);
+    for n in [3, 6, 10] {
+        for (name, kind) in [
+            ("greedy", PlannerKind::Greedy),
+            (
+                "lookahead_d2_b3",
+                PlannerKind::Lookahead { depth: 2, beam: 3 },
+            ),
+        ] {
+            let mut env = Task::new(model(n));
+            let mut planner = Planner::new(model(n), kind, 0).unwrap();
+            let mut obs = vec![0.0f32; env.obs_len()];
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    for i in 0..iters {
+                        env.reset(Some(i % EPISODE_SEEDS)).unwrap();
+                        planner.clear_memo();
+                        let (mut spent, mut decisions) = (Duration::ZERO, 0u32);
+                        loop {
+                            env.write_obs(&mut obs);
+                            let start = Instant::now();
+                            let action = planner.decide(&obs).unwrap();
+                            spent += start.elapsed();
+                            decisions += 1;
+                            let Some(action) = action else { break };
+                            let r = env.step(action as i64).unwrap();
+                            if r.status != Status::Running || r.truncated {
+                                break;
+                            }
+                        }
+                        total += spent / decisions;
+                    }
+                    total
+                })
             });
         }
     }
@@ -127,5 +192,5 @@ fn durations(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, durations, steps, decisions);
+criterion_group!(benches, durations, steps, decisions, episodes);
 criterion_main!(benches);

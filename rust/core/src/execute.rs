@@ -6,13 +6,14 @@
 //! not care which one ran.
 
 use crate::config::{Config, PushModel};
-use crate::physics::PushSim;
+use crate::physics::{Influence, PushOutcome, PushSim};
 use crate::physics3d::{Report, Spatial};
 use crate::push::PushPlan;
 use crate::robot::timing::ActionTiming;
 use crate::robot::Ur5;
 use crate::scene::Scene;
-use crate::task::{Action, Plan};
+use crate::task::{Action, Model, Plan};
+use std::sync::Mutex;
 
 /// What executing an action did.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -60,7 +61,7 @@ impl Planar {
         timing: &ActionTiming,
         fraction: f64,
         out: &mut Vec<[f64; 2]>,
-    ) {
+    ) -> PushOutcome {
         match &self.arm {
             None => {
                 let cut = PushPlan {
@@ -68,7 +69,7 @@ impl Planar {
                     ..*sweep
                 };
                 let plan = if fraction >= 1.0 { sweep } else { &cut };
-                self.sim.simulate(positions, plan, self.speed, out);
+                self.sim.simulate(positions, plan, self.speed, out)
             }
             Some((robot, band)) => {
                 let cut = timing
@@ -76,25 +77,63 @@ impl Planar {
                     .and_then(|s| s.cartesian_until(fraction * s.duration))
                     .expect("a push has a Cartesian sweep");
                 self.sim
-                    .simulate_arm(positions, sweep, &cut, robot, *band, self.speed, out);
+                    .simulate_arm(positions, sweep, &cut, robot, *band, self.speed, out)
             }
         }
+    }
+
+    /// As [`Engine::execute`], the table after it with what a push read of the table
+    /// (`None` for a pick, which reads nothing but its place point).
+    pub fn execute_traced(
+        &mut self,
+        scene: &Scene,
+        action: Action,
+        plan: &Plan,
+    ) -> (Vec<[f64; 2]>, Option<Influence>) {
+        let mut positions = scene.positions.clone();
+        let influence = match plan {
+            Plan::Pick { place, .. } => {
+                positions[action.object] = *place;
+                None
+            }
+            Plan::Push { sweep, timing } => {
+                let outcome = self.sweep(&scene.positions, sweep, timing, 1.0, &mut positions);
+                Some(outcome.influence)
+            }
+        };
+        (positions, influence)
     }
 }
 
 impl Engine for Planar {
     fn execute(&mut self, scene: &Scene, action: Action, plan: &Plan) -> Execution {
-        let mut positions = scene.positions.clone();
-        match plan {
-            Plan::Pick { place, .. } => positions[action.object] = *place,
-            Plan::Push { sweep, timing } => {
-                self.sweep(&scene.positions, sweep, timing, 1.0, &mut positions)
-            }
-        }
         Execution {
-            positions,
+            positions: self.execute_traced(scene, action, plan).0,
             report: None,
         }
+    }
+}
+
+/// Spare 2D engines for predictions run in parallel: each prediction takes one for itself
+/// (a simulator has state), and gives it back. Results do not depend on which engine runs
+/// which push ([`PushSim`] starts every push from a fresh world).
+#[derive(Default)]
+pub struct PlanarPool {
+    spare: Mutex<Vec<Planar>>,
+}
+
+impl PlanarPool {
+    /// Runs `f` on a spare engine of `model`, built if none is spare.
+    pub fn with<R>(&self, model: &Model, f: impl FnOnce(&mut Planar) -> R) -> R {
+        // A panic elsewhere leaves the list of spares whole: poisoning is ignored.
+        let spare = self.spare.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        let mut engine = spare.unwrap_or_else(|| Planar::new(&model.config, model.timing.robot()));
+        let out = f(&mut engine);
+        self.spare
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(engine);
+        out
     }
 }
 

@@ -10,6 +10,7 @@ pub mod physics;
 pub mod physics3d;
 pub mod planner;
 pub mod push;
+pub mod push_memo;
 pub mod render;
 pub mod robot;
 pub mod scene;

@@ -49,10 +49,10 @@ impl Planner {
         value: impl Fn(&Task, &Outcome) -> f64,
     ) -> Option<usize> {
         let mut best: Option<(usize, f64)> = None;
-        for a in self.valid_actions(kinds) {
-            let outcome = self.task.predict(a);
+        let valid = self.valid_actions(kinds);
+        for outcome in self.task.predict_all(&valid) {
             let v = value(&self.task, &outcome);
-            let idx = self.index(a);
+            let idx = self.index(outcome.action);
             let better = match best {
                 None => true,
                 Some((bi, bv)) => v > bv || (v == bv && idx < bi),

@@ -46,10 +46,12 @@ impl Planner {
             let mut children = Vec::new();
             for (first, state, spent) in &frontier {
                 self.task.restore(state.clone());
-                for a in self.valid_actions(&[ActionKind::Pick, ActionKind::Push]) {
+                let valid = self.valid_actions(&[ActionKind::Pick, ActionKind::Push]);
+                // The children's pushes simulate in parallel; each child then steps its own.
+                for outcome in self.task.predict_all(&valid) {
                     self.task.restore(state.clone());
-                    let idx = self.index(a);
-                    let r = self.task.step(idx as i64).expect("a valid action steps");
+                    let idx = self.index(outcome.action);
+                    let r = self.task.step_predicted(outcome);
                     let cost = spent + r.outcome.duration;
                     let first = first.unwrap_or(idx);
                     match r.status {

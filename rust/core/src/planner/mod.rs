@@ -155,13 +155,33 @@ impl Planner {
             }
             _ => {}
         }
+        // Lookahead and MCTS step this task: they predict in 2D, as the planners always do.
+        let mut task = Task::planar(model);
+        task.set_push_memo(true);
         Ok(Planner {
             kind,
             seed,
-            // Lookahead and MCTS step this task: they predict in 2D, as the planners always do.
-            task: Task::planar(model),
+            task,
             evaluator,
         })
+    }
+
+    /// Turns the memo of push outcomes, kept across decisions, on (the default; empty) or
+    /// off. Decisions are bit-identical either way ([`crate::push_memo`]); it only saves
+    /// simulations.
+    pub fn set_memo(&mut self, on: bool) {
+        self.task.set_push_memo(on);
+    }
+
+    /// Forgets every remembered push outcome: the next decision costs what a first one does.
+    pub fn clear_memo(&mut self) {
+        self.task.clear_push_memo();
+    }
+
+    /// Pushes answered from the memo and pushes simulated since it was last emptied; `None`
+    /// while it is off.
+    pub fn memo_stats(&self) -> Option<(u64, u64)> {
+        self.task.push_memo_stats()
     }
 
     /// The planner's kind.
@@ -230,11 +250,6 @@ impl Planner {
     }
 
     fn index(&self, a: Action) -> usize {
-        a.object
-            + if a.kind == ActionKind::Push {
-                self.task.slots()
-            } else {
-                0
-            }
+        self.task.index(a)
     }
 }

@@ -18,13 +18,16 @@ pub use plan::{Invalid, Plan};
 pub use state::{SnapshotError, TaskState};
 
 use crate::config::{Config, ExecutionMode, FailurePenalty, InvalidAction};
-use crate::execute::{Engine, Planar};
+use crate::execute::{Engine, Planar, PlanarPool};
+use crate::physics::Influence;
 use crate::physics3d::{Report, Spatial};
+use crate::push_memo::PushMemo;
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
 use crate::scene::{dist, on_table, Scene, SceneError};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use std::sync::Arc;
 
 /// The two kinds of high-level action.
@@ -167,6 +170,11 @@ pub struct Task {
     state: TaskState,
     /// Set by [`Task::panic_next_step`].
     test_panic: bool,
+    /// More 2D engines, for [`Task::predict_all`].
+    spares: PlanarPool,
+    /// Remembered push outcomes, if on ([`Task::set_push_memo`]); not part of the state,
+    /// since every entry holds for any state it matches.
+    memo: Option<PushMemo>,
 }
 
 /// Sum of each object's distance to its goal centre (m): the paper's heuristic.
@@ -220,7 +228,29 @@ impl Task {
             spatial,
             state,
             test_panic: false,
+            spares: PlanarPool::default(),
+            memo: None,
         }
+    }
+
+    /// Turns the memo of push outcomes on (empty) or off. Predictions and steps come out
+    /// bit-identical either way: the memo only answers for tables on which the simulation
+    /// would have run the same ([`crate::push_memo`]).
+    pub fn set_push_memo(&mut self, on: bool) {
+        self.memo = on.then(PushMemo::new);
+    }
+
+    /// Forgets every remembered push outcome (the memo stays on if it was).
+    pub fn clear_push_memo(&mut self) {
+        if let Some(memo) = &mut self.memo {
+            *memo = PushMemo::new();
+        }
+    }
+
+    /// Pushes answered from the memo and pushes simulated since it was turned on or
+    /// cleared; `None` while it is off.
+    pub fn push_memo_stats(&self) -> Option<(u64, u64)> {
+        self.memo.as_ref().map(PushMemo::stats)
     }
 
     /// A test hook: the next [`Task::step`] panics halfway, its table changed and its
@@ -430,11 +460,80 @@ impl Task {
     /// What `action` would do, without changing the task (plans are cached).
     pub fn predict(&mut self, action: Action) -> Outcome {
         let plan = self.plan(action);
-        let before = &self.state.scene.positions;
         let positions = match &plan {
-            Ok(p) => self.planar.execute(&self.state.scene, action, p).positions,
-            Err(_) => before.clone(),
+            Ok(p) => match self.recall(p) {
+                Some(positions) => positions,
+                None => {
+                    let (positions, read) =
+                        self.planar.execute_traced(&self.state.scene, action, p);
+                    self.remember(p, &positions, read);
+                    positions
+                }
+            },
+            Err(_) => self.state.scene.positions.clone(),
         };
+        self.outcome(action, plan, positions)
+    }
+
+    /// What each of `actions` would do, as [`Task::predict`] says one by one: the plans
+    /// made in order here, the simulations not in the memo run in parallel, each on an
+    /// engine of its own, and remembered in order, so nothing depends on the threads.
+    pub fn predict_all(&mut self, actions: &[Action]) -> Vec<Outcome> {
+        let plans: Vec<_> = actions.iter().map(|&a| self.plan(a)).collect();
+        let recalled: Vec<_> = plans
+            .iter()
+            .map(|p| p.as_ref().ok().and_then(|p| self.recall(p)))
+            .collect();
+        let (scene, model, spares) = (&self.state.scene, &*self.model, &self.spares);
+        let simulated: Vec<_> = actions
+            .par_iter()
+            .zip(&plans)
+            .zip(&recalled)
+            .map(|((&a, plan), recalled)| match (plan, recalled) {
+                (Ok(p), None) => Some(spares.with(model, |e| e.execute_traced(scene, a, p))),
+                _ => None,
+            })
+            .collect();
+        let mut out = Vec::with_capacity(actions.len());
+        for (((&a, plan), recalled), simulated) in
+            actions.iter().zip(plans).zip(recalled).zip(simulated)
+        {
+            let positions = match (recalled, simulated, &plan) {
+                (Some(positions), _, _) => positions,
+                (None, Some((positions, read)), Ok(p)) => {
+                    self.remember(p, &positions, read);
+                    positions
+                }
+                _ => self.state.scene.positions.clone(),
+            };
+            out.push(self.outcome(a, plan, positions));
+        }
+        out
+    }
+
+    /// The table after the push `plan`, if the memo holds it.
+    fn recall(&mut self, plan: &Plan) -> Option<Vec<[f64; 2]>> {
+        match (plan, &mut self.memo) {
+            (Plan::Push { sweep, .. }, Some(memo)) => memo.get(&self.state.scene.positions, sweep),
+            _ => None,
+        }
+    }
+
+    /// Records a push simulated on the current table, if the memo is on.
+    fn remember(&mut self, plan: &Plan, after: &[[f64; 2]], read: Option<Influence>) {
+        if let (Plan::Push { sweep, .. }, Some(memo), Some(read)) = (plan, &mut self.memo, read) {
+            memo.insert(sweep, &self.state.scene.positions, after, read);
+        }
+    }
+
+    /// The outcome of `action` (planned as `plan`) ending with the objects at `positions`.
+    fn outcome(
+        &self,
+        action: Action,
+        plan: Result<Plan, Invalid>,
+        positions: Vec<[f64; 2]>,
+    ) -> Outcome {
+        let before = &self.state.scene.positions;
         let moved = (0..positions.len())
             .filter(|&j| dist(positions[j], before[j]) > 1e-4)
             .collect();
@@ -469,14 +568,19 @@ impl Task {
     fn valid_plan(&mut self, decoded: Action) -> Result<Plan, TaskError> {
         self.plan(decoded)
             .map_err(|reason| TaskError::InvalidAction {
-                action: decoded.object
-                    + if decoded.kind == ActionKind::Push {
-                        self.slots()
-                    } else {
-                        0
-                    },
+                action: self.index(decoded),
                 reason,
             })
+    }
+
+    /// The index of an action: its object, plus N for a push.
+    pub fn index(&self, a: Action) -> usize {
+        a.object
+            + if a.kind == ActionKind::Push {
+                self.slots()
+            } else {
+                0
+            }
     }
 
     /// The decoded action with index `action` and its plan (whose timing carries the joint
@@ -490,7 +594,21 @@ impl Task {
     /// Executes the action with index `action`.
     pub fn step(&mut self, action: i64) -> Result<StepResult, TaskError> {
         let decoded = self.check(action)?;
-        let mut outcome = self.predict(decoded);
+        let outcome = self.predict(decoded);
+        Ok(self.apply(outcome))
+    }
+
+    /// Steps an outcome [`Task::predict_all`] gave for a valid action in the current,
+    /// running state: what [`Task::step`] of that action does, without predicting again.
+    pub(crate) fn step_predicted(&mut self, outcome: Outcome) -> StepResult {
+        debug_assert!(self.state.status == Status::Running && outcome.valid());
+        self.apply(outcome)
+    }
+
+    /// The step whose predicted outcome is `outcome`: executed by the 3D engine if the task
+    /// has one, then the table, counters, status and reward.
+    fn apply(&mut self, mut outcome: Outcome) -> StepResult {
+        let decoded = outcome.action;
         if let (Some(engine), Ok(plan)) = (self.spatial.as_deref_mut(), &outcome.plan) {
             let executed = engine.execute(&self.state.scene, decoded, plan);
             let before = &self.state.scene.positions;
@@ -553,13 +671,13 @@ impl Task {
             0.0
         };
         reward -= penalty;
-        Ok(StepResult {
+        StepResult {
             outcome,
             reward,
             status: self.state.status,
             penalty,
             truncated: self.state.status == Status::Running && self.state.steps >= task.max_steps,
-        })
+        }
     }
 
     fn status_now(&mut self) -> Status {
