@@ -109,6 +109,13 @@ fn decisions(c: &mut Criterion) {
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
                 b.iter_custom(|iters| cold(&mut planner, &obs, iters))
             });
+            // The same without the memo: the parallel simulations alone.
+            let mut forgetful = Planner::new(model(n), kind, 0).unwrap();
+            forgetful.set_memo(false);
+            let label = format!("{name}_nomemo");
+            group.bench_with_input(BenchmarkId::new(label, n), &n, |b, _| {
+                b.iter_custom(|iters| cold(&mut forgetful, &obs, iters))
+            });
             let mut unchecked = Planner::new(model_with(n, false), kind, 0).unwrap();
             let label = format!("{name}_unchecked");
             group.bench_with_input(BenchmarkId::new(label, n), &n, |b, _| {

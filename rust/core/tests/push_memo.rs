@@ -210,7 +210,14 @@ fn episodes_agree(v1: bool, kind: PlannerKind, ns: &[usize], seeds: u64) -> u64 
                 }
             }
         }
-        hits += with.memo_stats().unwrap().0 + remembering.push_memo_stats().unwrap().0;
+        let (h, m) = with.memo_stats().unwrap();
+        // The saving the memo makes (run with --nocapture to see it).
+        eprintln!(
+            "v1 {v1} {kind:?} n {n}: {h} of {} pushes from the memo ({:.0} %)",
+            h + m,
+            100.0 * h as f64 / (h + m).max(1) as f64
+        );
+        hits += h + remembering.push_memo_stats().unwrap().0;
         assert_eq!(without.memo_stats(), None);
     }
     hits
