@@ -86,7 +86,14 @@ fn sample_arm_push(rng: &mut ChaCha8Rng, config: &Config, timing: &Timing, n: us
     loop {
         let scene = Scene::sample(&config.scene, n, rng).expect("the default workspace fits");
         let i = rng.random_range(0..n);
-        let Ok(plan) = plan_arm_push(&scene.positions, i, scene.goal_of(i), config, timing) else {
+        let Ok(plan) = plan_arm_push(
+            &scene.positions,
+            i,
+            scene.goal_of(i),
+            config,
+            timing,
+            &timing.home(),
+        ) else {
             continue;
         };
         let Ok(t) = timing.push(plan.sweep.start, plan.sweep.end) else {

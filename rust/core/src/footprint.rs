@@ -145,12 +145,14 @@ impl Footprint {
     }
 }
 
-/// A planned arm sweep: the tool's line, and the footprint at its start.
+/// A planned arm sweep: the tool's line, and the arm and its footprint at its start.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmPlan {
     /// The tool's straight line (its `start` and `end` are tool positions).
     pub sweep: PushPlan,
-    /// The footprint with the tool at the start.
+    /// The arm's configuration with the tool at the start.
+    pub config: Joints,
+    /// The footprint there.
     pub start: Footprint,
 }
 
@@ -159,9 +161,9 @@ pub struct ArmPlan {
 /// `[0, scene.object_height]`, by the rules of [`crate::push`] with the footprint in place
 /// of the block:
 /// * **Start**: the tool at `p_i - k backoff_step d` for the smallest `k` at which the arm
-///   (IK nearest home, [`Timing::sweep_config`]) has a footprint, and that footprint scaled
-///   by `clearance_scale` about its centre (the middle of its bounds along and across `d`)
-///   overlaps no object and not the base disk.
+///   (on the IK branch nearest `reference`, [`Timing::sweep_config`]) has a footprint, and
+///   that footprint scaled by `clearance_scale` about its centre (the middle of its bounds
+///   along and across `d`) overlaps no object and not the base disk.
 /// * **End**: where the footprint's centre, carried along `d`, is `stop_distance` short of
 ///   the goal along `d`, or earlier where the footprint (as at the start) would come
 ///   within `base_radius` of the origin, searched in `backoff_step` strides.
@@ -171,6 +173,7 @@ pub fn plan_arm_push(
     goal: [f64; 2],
     config: &Config,
     timing: &Timing,
+    reference: &Joints,
 ) -> Result<ArmPlan, PushInfeasible> {
     let push = &config.push;
     let (object_radius, base_radius) = (config.scene.object_radius, config.robot.base_radius);
@@ -182,7 +185,7 @@ pub fn plan_arm_push(
     for k in 0..=steps {
         let back = k as f64 * push.backoff_step;
         let c = [p[0] - back * dir[0], p[1] - back * dir[1]];
-        let Some(q) = timing.sweep_config(c, dir) else {
+        let Some(q) = timing.sweep_config(c, dir, reference) else {
             continue;
         };
         let fp = Footprint::of(timing.robot(), &q, band);
@@ -201,11 +204,11 @@ pub fn plan_arm_push(
                 .iter()
                 .all(|&o| copy.signed_distance(o) > object_radius);
         if free {
-            found = Some((c, fp, uc));
+            found = Some((c, q, fp, uc));
             break;
         }
     }
-    let Some((start, fp, uc)) = found else {
+    let Some((start, q, fp, uc)) = found else {
         return Err(if empty {
             PushInfeasible::NoContact { index }
         } else {
@@ -232,6 +235,7 @@ pub fn plan_arm_push(
             start,
             end: [start[0] + length * dir[0], start[1] + length * dir[1]],
         },
+        config: q,
         start: fp,
     })
 }

@@ -18,7 +18,8 @@ use forearm_push_core::physics::{PushOutcome, PushSim};
 use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::trajectory::Segment;
 use forearm_push_core::robot::Ur5;
-use forearm_push_core::task::{Action, ActionKind, Model, Plan, Task};
+use forearm_push_core::footprint::Footprint;
+use forearm_push_core::task::{Action, ActionKind, Invalid, Model, Plan, Task};
 use std::sync::Arc;
 
 mod common;
@@ -169,4 +170,55 @@ fn arm_pushes_are_deterministic_on_a_reused_simulator() {
         assert_eq!(x, y);
         assert_eq!(a, b);
     }
+}
+
+/// The plan's clearance holds for the arm as it executes: at the start of every valid
+/// push's timed sweep, the footprint of the configuration there, scaled by the clearance
+/// factor about its centre, overlaps no object and not the base (the plan's start rule,
+/// recomputed from the executed trajectory). Planned on the IK branch nearest home alone,
+/// about a quarter of these sweeps started on another branch, whose footprint the plan had
+/// never checked.
+#[test]
+fn the_executed_arm_clears_the_objects_at_the_start_of_its_sweep() {
+    let config = arm_config();
+    let m = model(config.clone());
+    let robot = m.timing.robot();
+    let band = config.scene.object_height;
+    let (r, base) = (config.scene.object_radius, config.robot.base_radius);
+    let mut task = Task::new(Arc::clone(&m));
+    let (mut valid, mut replanned) = (0, 0);
+    for seed in 0..40 {
+        task.reset(Some(seed)).unwrap();
+        for object in 0..task.scene().len() {
+            let action = Action {
+                kind: ActionKind::Push,
+                object,
+            };
+            let plan = task.plan(action);
+            if matches!(plan, Err(Invalid::BranchMismatch(_))) {
+                replanned += 1;
+            }
+            let Ok(Plan::Push { sweep, timing }) = plan else {
+                continue;
+            };
+            valid += 1;
+            let q = timing.sweep().expect("a push has a sweep").config_at(0.0);
+            let start = Footprint::of(robot, &q, band);
+            let [u0, u1, v0, v1] = start.bounds(sweep.start, sweep.dir).expect("it reaches");
+            let (uc, vc) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+            let d = sweep.dir;
+            let centre = [
+                sweep.start[0] + uc * d[0] - vc * d[1],
+                sweep.start[1] + uc * d[1] + vc * d[0],
+            ];
+            let copy = start.scaled(centre, config.push.clearance_scale);
+            assert!(copy.signed_distance([0.0, 0.0]) > base, "seed {seed} push {object}");
+            for (j, &p) in task.scene().positions.iter().enumerate() {
+                let gap = copy.signed_distance(p) - r;
+                assert!(gap > 0.0, "seed {seed} push {object}: object {j} at {gap} m");
+            }
+        }
+    }
+    println!("{valid} valid pushes, {replanned} masked: no plan on the branch it executes");
+    assert!(valid >= 100, "{valid}");
 }

@@ -425,14 +425,18 @@ fn distance(a: &Joints, b: &Joints) -> (f64, f64) {
 }
 
 /// Same configuration: every joint equal modulo 2 pi (q5 = pi and -pi are one pose).
-/// Joints wrapped toward 0 differ by less than 4 pi, so three multiples suffice.
 fn same(a: &Joints, b: &Joints) -> bool {
+    same_configuration(a, b, SAME_SOLUTION)
+}
+
+/// Whether `a` and `b` put the arm in the same place: every joint within `tolerance` (rad)
+/// modulo 2 pi. Joints wrapped within their limits differ by less than 4 pi, so three
+/// multiples suffice.
+pub fn same_configuration(a: &Joints, b: &Joints, tolerance: f64) -> bool {
     use std::f64::consts::TAU;
     a.iter().zip(b).all(|(x, y)| {
         let d = (x - y).abs();
-        d < SAME_SOLUTION
-            || (d - TAU).abs() < SAME_SOLUTION
-            || (d - 2.0 * TAU).abs() < SAME_SOLUTION
+        d < tolerance || (d - TAU).abs() < tolerance || (d - 2.0 * TAU).abs() < tolerance
     })
 }
 

@@ -254,12 +254,13 @@ impl Timing {
     }
 
     /// The arm with the tool in the sweep pose at `c` on the table (push direction `d`), on
-    /// the IK branch nearest home: where a sweep starting there puts the arm, as far as a
-    /// plan needs it before the sweep is timed; `None` if the pose is unreachable.
-    pub fn sweep_config(&self, c: [f64; 2], d: [f64; 2]) -> Option<Joints> {
+    /// the IK branch nearest `reference` (home, or where a timed sweep started): where a
+    /// sweep starting there puts the arm, as far as a plan needs it before the sweep is
+    /// timed; `None` if the pose is unreachable.
+    pub fn sweep_config(&self, c: [f64; 2], d: [f64; 2], reference: &Joints) -> Option<Joints> {
         let t = &self.cfg;
         let pose = sweep_pose(c[0], c[1], t.push_height, d, t.sweep_roll, t.sweep_tilt);
-        self.robot.ik_nearest(&pose, &self.home)
+        self.robot.ik_nearest(&pose, reference)
     }
 
     /// Duration of a synchronised joint-space move from `a` to `b` (s).

@@ -6,6 +6,7 @@ use super::{Action, ActionKind, Task};
 use crate::config::PushModel;
 use crate::footprint::{plan_arm_push, to_local};
 use crate::push::{self, PushPlan};
+use crate::robot::same_configuration;
 use crate::robot::timing::{ActionTiming, Infeasible, GRASP_SEGMENTS};
 use crate::scene::{dist, observable, on_table};
 use rand::{RngExt, SeedableRng};
@@ -35,6 +36,10 @@ pub enum Invalid {
     /// robot base first), so the push would move nothing it was meant to.
     #[error("the sweep of object {0} stops before reaching it")]
     SweepMissesObject(usize),
+    /// Under `push.model = "arm"`: the timed sweep keeps starting on another IK branch than
+    /// the one its footprint was planned on.
+    #[error("the arm's sweep of object {0} does not start on the IK branch it was planned on")]
+    BranchMismatch(usize),
     /// The arm cannot execute it.
     #[error("object {object}: {reason}")]
     Infeasible {
@@ -85,6 +90,13 @@ const PLACEMENT_GRID_TRIES: usize = 64;
 
 /// How far past first contact a sweep must carry its object to count (m).
 const CONTACT_MARGIN: f64 = 0.005;
+
+/// Plans of an arm push tried, each on the IK branch the last one's timed sweep took.
+const ARM_PLAN_ATTEMPTS: usize = 3;
+
+/// Largest joint difference (rad) of one configuration reached two ways (IK along the
+/// descent, and IK at the sweep's start).
+const SAME_BRANCH: f64 = 1e-6;
 
 /// Plans computed in the current state, per action slot (pick i at i, push i at n + i): a
 /// memo only, since every plan is a pure function of the state, so it can be dropped at any
@@ -218,44 +230,72 @@ impl Task {
     fn plan_push(&self, i: usize) -> Result<Plan, Invalid> {
         let cfg = self.config();
         let s = &self.state.scene;
+        let timing = &self.model.timing;
         let no_sweep = |reason| Invalid::NoSweep { object: i, reason };
-        let r = cfg.scene.object_radius;
-        // The pusher's front along the push and its side edges across it, from the tool.
-        let (sweep, front, sides) = match cfg.push.model {
+        let infeasible = |reason| Invalid::Infeasible { object: i, reason };
+        match cfg.push.model {
             PushModel::Paper => {
                 let sweep = push::plan_push(
                     &s.positions,
                     i,
                     s.goal_of(i),
-                    r,
+                    cfg.scene.object_radius,
                     cfg.robot.base_radius,
                     &cfg.push,
                 )
                 .map_err(no_sweep)?;
-                (sweep, 0.5 * cfg.push.pusher_width, None)
+                self.check_reach(i, &sweep, 0.5 * cfg.push.pusher_width, None)?;
+                let timing = timing.push(sweep.start, sweep.end).map_err(infeasible)?;
+                Ok(Plan::Push { sweep, timing })
             }
+            // The footprint a plan clears and stops by must be the one the arm executes:
+            // planned on the branch nearest home, the timed sweep may start on another (the
+            // nearest collides, say); then the plan is made again on the branch it took.
             PushModel::Arm => {
-                let plan = plan_arm_push(&s.positions, i, s.goal_of(i), cfg, &self.model.timing)
-                    .map_err(no_sweep)?;
-                let [_, u1, v0, v1] = plan
-                    .start
-                    .bounds(plan.sweep.start, plan.sweep.dir)
-                    .expect("a planned footprint is not empty");
-                (plan.sweep, u1, Some((v0, v1)))
+                let mut reference = timing.home();
+                for _ in 0..ARM_PLAN_ATTEMPTS {
+                    let plan =
+                        plan_arm_push(&s.positions, i, s.goal_of(i), cfg, timing, &reference)
+                            .map_err(no_sweep)?;
+                    let [_, u1, v0, v1] = plan
+                        .start
+                        .bounds(plan.sweep.start, plan.sweep.dir)
+                        .expect("a planned footprint is not empty");
+                    self.check_reach(i, &plan.sweep, u1, Some((v0, v1)))?;
+                    let timed = timing
+                        .push(plan.sweep.start, plan.sweep.end)
+                        .map_err(infeasible)?;
+                    let executed = timed.sweep().expect("a push has a sweep").config_at(0.0);
+                    if same_configuration(&executed, &plan.config, SAME_BRANCH) {
+                        return Ok(Plan::Push {
+                            sweep: plan.sweep,
+                            timing: timed,
+                        });
+                    }
+                    reference = executed;
+                }
+                Err(Invalid::BranchMismatch(i))
             }
-        };
-        let [along, across] = to_local(s.positions[i], sweep.start, sweep.dir);
+        }
+    }
+
+    /// [`Invalid::SweepMissesObject`] if the pusher along `sweep` (its front `front` ahead
+    /// of the tool, its sides, if narrow, at `sides` across) cannot reach object `i`.
+    fn check_reach(
+        &self,
+        i: usize,
+        sweep: &PushPlan,
+        front: f64,
+        sides: Option<(f64, f64)>,
+    ) -> Result<(), Invalid> {
+        let r = self.config().scene.object_radius;
+        let [along, across] = to_local(self.state.scene.positions[i], sweep.start, sweep.dir);
         let reach = along - (front + r);
         // The arm's footprint is narrow: an object beside its line is never touched.
         let beside = sides.is_some_and(|(v0, v1)| across < v0 - r || across > v1 + r);
         if beside || sweep.length() <= reach + CONTACT_MARGIN {
             return Err(Invalid::SweepMissesObject(i));
         }
-        let timing = self
-            .model
-            .timing
-            .push(sweep.start, sweep.end)
-            .map_err(|reason| Invalid::Infeasible { object: i, reason })?;
-        Ok(Plan::Push { sweep, timing })
+        Ok(())
     }
 }
