@@ -183,7 +183,8 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     * v0: Initial version (the paper's block pusher); its actions are collision-checked
       against the table and the base with the arm's URDF shapes.
-    * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose.
+    * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose; its
+      pushes are planned on the IK branch their timed sweep executes.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012
