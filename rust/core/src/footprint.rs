@@ -583,7 +583,7 @@ mod tests {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/v1.toml");
         let config = Config::from_file(&path).unwrap();
         let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
-        let q = timing.sweep_config(c, dir).unwrap();
+        let q = timing.sweep_config(c, dir, &timing.home()).unwrap();
         let fp = Footprint::of(timing.robot(), &q, config.scene.object_height);
         assert!(fp.slices.len() >= 2, "{} slices", fp.slices.len());
         fp

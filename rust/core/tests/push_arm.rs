@@ -14,11 +14,11 @@
 //! go. The tests below assert what holds: the medians, and the typical push's overlap.
 
 use forearm_push_core::config::{Config, PushModel};
+use forearm_push_core::footprint::Footprint;
 use forearm_push_core::physics::{PushOutcome, PushSim};
 use forearm_push_core::robot::timing::Timing;
 use forearm_push_core::robot::trajectory::Segment;
 use forearm_push_core::robot::Ur5;
-use forearm_push_core::footprint::Footprint;
 use forearm_push_core::task::{Action, ActionKind, Invalid, Model, Plan, Task};
 use std::sync::Arc;
 
@@ -212,10 +212,16 @@ fn the_executed_arm_clears_the_objects_at_the_start_of_its_sweep() {
                 sweep.start[1] + uc * d[1] + vc * d[0],
             ];
             let copy = start.scaled(centre, config.push.clearance_scale);
-            assert!(copy.signed_distance([0.0, 0.0]) > base, "seed {seed} push {object}");
+            assert!(
+                copy.signed_distance([0.0, 0.0]) > base,
+                "seed {seed} push {object}"
+            );
             for (j, &p) in task.scene().positions.iter().enumerate() {
                 let gap = copy.signed_distance(p) - r;
-                assert!(gap > 0.0, "seed {seed} push {object}: object {j} at {gap} m");
+                assert!(
+                    gap > 0.0,
+                    "seed {seed} push {object}: object {j} at {gap} m"
+                );
             }
         }
     }
