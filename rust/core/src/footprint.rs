@@ -192,13 +192,7 @@ impl Footprint {
     /// with `u` along the unit vector `dir` and `v` along `dir` rotated +90 degrees; `None`
     /// for an empty footprint.
     pub fn bounds(&self, origin: [f64; 2], dir: [f64; 2]) -> Option<[f64; 4]> {
-        let mut b: Option<[f64; 4]> = None;
-        for p in self.slices.iter().flat_map(|s| &s.hull) {
-            let [u, v] = to_local(*p, origin, dir);
-            let e = b.get_or_insert([u, u, v, v]);
-            *e = [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)];
-        }
-        b
+        local_bounds(self.slices.iter().flat_map(|s| &s.hull), origin, dir)
     }
 
     /// The footprint translated by `offset`.
@@ -320,6 +314,22 @@ pub fn plan_arm_push(
         config: q,
         start: fp,
     })
+}
+
+/// The bounds `[u0, u1, v0, v1]` of `points` in the frame of [`to_local`]; `None` if there
+/// are none.
+pub fn local_bounds<'a>(
+    points: impl IntoIterator<Item = &'a [f64; 2]>,
+    origin: [f64; 2],
+    dir: [f64; 2],
+) -> Option<[f64; 4]> {
+    let mut b: Option<[f64; 4]> = None;
+    for p in points {
+        let [u, v] = to_local(*p, origin, dir);
+        let e = b.get_or_insert([u, u, v, v]);
+        *e = [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)];
+    }
+    b
 }
 
 /// `p` in the frame at `origin` with `u` along `dir` and `v` along `dir` rotated +90 deg.

@@ -57,7 +57,7 @@
 //! IEEE-exact, and Rust never fuses them into FMAs.
 
 use crate::config::{Config, PushConfig};
-use crate::footprint::{to_local, Footprint};
+use crate::footprint::{local_bounds, to_local, Footprint};
 use crate::push::{PushPlan, PusherRect};
 use crate::robot::trajectory::{Path, Segment};
 use crate::robot::Ur5;
@@ -958,12 +958,7 @@ impl PushSim {
     /// Widens the influence zone to the pusher grown by `radius`.
     fn note_pusher(&mut self, pusher: &Pusher, radius: f64) {
         let bounds = match pusher {
-            Pusher::Rect(rect) => rect.corners().iter().fold(None, |b: Option<[f64; 4]>, &c| {
-                let [u, v] = to_local(c, self.origin, self.dir);
-                Some(b.map_or([u, u, v, v], |e| {
-                    [e[0].min(u), e[1].max(u), e[2].min(v), e[3].max(v)]
-                }))
-            }),
+            Pusher::Rect(rect) => local_bounds(&rect.corners(), self.origin, self.dir),
             Pusher::Arm(footprint) => footprint.bounds(self.origin, self.dir),
         };
         if let Some(b) = bounds {
