@@ -22,8 +22,10 @@
 //! # Speed
 //!
 //! Only stretches where something can happen are simulated:
-//! * an object is out of the world, standing where it is, until a link's swept AABB (or a
-//!   moving object's, or the carried object's) comes within [`ACTIVATION_GAP`] of its AABB;
+//! * an object is out of the world, standing where it is, until a link's sweep (or a moving
+//!   object's AABB, or the carried object's) comes within [`ACTIVATION_GAP`] of it: a link
+//!   is near when its swept AABB is and the enclosing capsules of the link and the object are
+//!   (the AABB of a slanted forearm holds far more than the forearm);
 //! * an upright object at rest that neither the arm nor anything moving is within
 //!   [`ACTIVATION_GAP`] of leaves the world, standing where it is;
 //! * while every object in the world is at rest and every link (and the carried object) is
@@ -48,10 +50,10 @@
 //! in software. The same inputs give bit-identical outputs.
 
 use crate::config::Config;
-use crate::robot::collision::Geometry;
+use crate::robot::collision::{segment_distance, Geometry};
 use crate::robot::timing::{ActionTiming, Motion};
 use crate::robot::Ur5;
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 use std::sync::Arc;
 
@@ -150,6 +152,8 @@ struct ShapeBody {
     bound: f64,
     /// Travel per substep allowed (m).
     max_travel: f64,
+    /// Its enclosing capsule about its z axis: (half length of the segment, radius).
+    capsule: (f64, f64),
 }
 
 /// The 3D engine: a reusable rapier3d world for one config's arm and objects.
@@ -186,6 +190,56 @@ struct ArmPose {
     tool: Isometry3<f64>,
     /// Each shape's world AABB (left empty for the interpolated poses of substeps).
     aabbs: Vec<Aabb>,
+    /// Each shape's enclosing capsule's segment in the world (left empty like `aabbs`).
+    segments: Vec<Segment>,
+}
+
+/// A segment's ends (m).
+type Segment = (Vector3<f64>, Vector3<f64>);
+
+/// The segment of a capsule of half length `h` about the z axis of `pose`.
+fn axis_segment(pose: &Isometry3<f64>, h: f64) -> Segment {
+    let c = pose.translation.vector;
+    let axis = pose.rotation * Vector3::new(0.0, 0.0, h);
+    (c - axis, c + axis)
+}
+
+/// One arm shape's sweep over a step.
+struct ShapeSweep {
+    /// The AABBs at both ends, merged and widened by [`ACTIVATION_GAP`].
+    aabb: Aabb,
+    /// Its enclosing capsule's segment at both ends.
+    from: Segment,
+    to: Segment,
+    /// The capsule's radius (m).
+    radius: f64,
+    /// How far any of its points travels in the step at most (m).
+    travel: f64,
+}
+
+/// What the arm (and the carried object) sweeps in a step.
+struct Sweep {
+    shapes: Vec<ShapeSweep>,
+    /// The carried object's AABB, widened by [`ACTIVATION_GAP`].
+    carried: Option<Aabb>,
+}
+
+impl Sweep {
+    /// Whether the sweep comes within [`ACTIVATION_GAP`] of an object with AABB `aabb` and
+    /// enclosing capsule `capsule` (segment, radius), which may move `extra` (m) in the step.
+    /// A shape's AABB is a first, cheap test; then the capsules' gap, at most the shapes' own:
+    /// at a fraction f of the step it is at least gap_from - f travel and gap_to - (1 - f)
+    /// travel, so at least (gap_from + gap_to - travel) / 2 all along.
+    fn near(&self, aabb: &Aabb, capsule: (Segment, f64), extra: f64) -> bool {
+        let ((p, q), r) = capsule;
+        let gap = |s: &Segment, radius: f64| segment_distance(s.0, s.1, p, q) - radius - r;
+        self.carried.is_some_and(|c| c.intersects(aabb))
+            || self.shapes.iter().any(|s| {
+                s.aabb.intersects(aabb)
+                    && 0.5 * (gap(&s.from, s.radius) + gap(&s.to, s.radius) - s.travel) - extra
+                        < ACTIVATION_GAP
+            })
+    }
 }
 
 /// The carried object of a pick: which, and its pose in tool0's frame.
@@ -314,6 +368,7 @@ impl Spatial {
                 to_rapier: s.geometry.to_parry(),
                 bound: s.geometry.bounding_radius(),
                 max_travel: 0.5 * (self.radius + thinnest),
+                capsule: s.geometry.enclosing_capsule(),
             });
         }
     }
@@ -329,10 +384,17 @@ impl Spatial {
             .zip(&shapes)
             .map(|(s, p)| aabb_of(&s.geometry, p))
             .collect();
+        let segments = self
+            .shapes
+            .iter()
+            .zip(&shapes)
+            .map(|(s, p)| axis_segment(p, s.capsule.0))
+            .collect();
         ArmPose {
             shapes,
             tool: self.robot.fk(q),
             aabbs,
+            segments,
         }
     }
 
@@ -582,24 +644,50 @@ impl Spatial {
         }
     }
 
-    /// The AABBs the arm sweeps from `a` to `b` (each shape's at both ends, merged), and the
-    /// carried object's, widened by [`ACTIVATION_GAP`].
-    fn swept(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> Vec<Aabb> {
-        let mut out: Vec<Aabb> = a
-            .aabbs
-            .iter()
-            .zip(&b.aabbs)
-            .map(|(x, y)| widen(x.merged(y), ACTIVATION_GAP))
-            .collect();
-        if let Some(g) = grip {
-            out.push(widen(self.object_aabb(g.object), ACTIVATION_GAP));
+    /// What the arm sweeps from `a` to `b`, and the carried object.
+    fn swept(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> Sweep {
+        Sweep {
+            shapes: (0..self.shapes.len())
+                .map(|k| ShapeSweep {
+                    aabb: widen(a.aabbs[k].merged(&b.aabbs[k]), ACTIVATION_GAP),
+                    from: a.segments[k],
+                    to: b.segments[k],
+                    radius: self.shapes[k].capsule.1,
+                    travel: shape_travel(&a.shapes[k], &b.shapes[k], self.shapes[k].bound),
+                })
+                .collect(),
+            carried: grip.map(|g| widen(self.object_aabb(g.object), ACTIVATION_GAP)),
         }
-        out
+    }
+
+    /// Object `i`'s enclosing capsule (segment, radius), and how far it may move in a step
+    /// (m), as [`Spatial::object_aabb`] has it.
+    fn object_capsule(&self, i: usize) -> ((Segment, f64), f64) {
+        let (pose, extra) = match self.objects[i] {
+            Some(h) => {
+                let body = &self.world.bodies[h];
+                (
+                    to_iso(body.position()),
+                    2.0 * speed_of(body, self.radius) * self.dt,
+                )
+            }
+            None => {
+                let p = self.rest[i];
+                (Isometry3::translation(p[0], p[1], self.half_height), 0.0)
+            }
+        };
+        ((axis_segment(&pose, self.half_height), self.radius), extra)
+    }
+
+    /// Whether `sweep` comes within [`ACTIVATION_GAP`] of object `i`.
+    fn sweep_near(&self, sweep: &Sweep, i: usize) -> bool {
+        let (capsule, extra) = self.object_capsule(i);
+        sweep.near(&self.object_aabb(i), capsule, extra)
     }
 
     /// Puts into the world every object the arm, the carried object or a moving object
     /// comes within [`ACTIVATION_GAP`] of in a step: `arm`, from [`Spatial::swept`].
-    fn activate(&mut self, arm: &[Aabb]) {
+    fn activate(&mut self, arm: &Sweep) {
         let n = self.objects.len();
         // An object entering can bring others in: repeat until nothing changes.
         let mut changed = true;
@@ -610,7 +698,7 @@ impl Spatial {
                     continue;
                 }
                 let bj = self.object_aabb(j);
-                let near_arm = arm.iter().any(|x| x.intersects(&bj));
+                let near_arm = self.sweep_near(arm, j);
                 let near_moving = !near_arm
                     && (0..n).any(|m| {
                         self.objects[m].is_some_and(|h| {
@@ -628,12 +716,9 @@ impl Spatial {
 
     /// Whether the arm (or the carried object) comes within [`ACTIVATION_GAP`] of any
     /// object in a step: `arm`, from [`Spatial::swept`].
-    fn anything_near(&self, arm: &[Aabb], grip: Option<Grip>) -> bool {
-        (0..self.objects.len()).any(|i| {
-            !self.out[i]
-                && grip.is_none_or(|g| g.object != i)
-                && arm.iter().any(|x| x.intersects(&self.object_aabb(i)))
-        })
+    fn anything_near(&self, arm: &Sweep, grip: Option<Grip>) -> bool {
+        (0..self.objects.len())
+            .any(|i| !self.out[i] && grip.is_none_or(|g| g.object != i) && self.sweep_near(arm, i))
     }
 
     /// How far arm shapes travel from `a` to `b`, as a fraction of each one's allowance, the
@@ -726,7 +811,7 @@ impl Spatial {
     /// Takes out of the world, standing where it is, each object at rest and upright that
     /// neither the arm (`arm`, from [`Spatial::swept`]) nor anything moving comes within
     /// [`ACTIVATION_GAP`] of; never `keep` (the picked object, which ignores the arm).
-    fn deactivate(&mut self, arm: &[Aabb], keep: Option<usize>) {
+    fn deactivate(&mut self, arm: &Sweep, keep: Option<usize>) {
         let n = self.objects.len();
         let mut moving = Vec::new();
         for m in 0..n {
@@ -745,7 +830,7 @@ impl Spatial {
                 continue;
             }
             let bi = self.object_aabb(i);
-            if arm.iter().chain(&moving).any(|x| x.intersects(&bi)) {
+            if self.sweep_near(arm, i) || moving.iter().any(|x| x.intersects(&bi)) {
                 continue;
             }
             let c = body.translation();
@@ -795,6 +880,7 @@ fn interpolate(a: &ArmPose, b: &ArmPose, f: f64) -> ArmPose {
             .collect(),
         tool: lerp(&a.tool, &b.tool),
         aabbs: Vec::new(),
+        segments: Vec::new(),
     }
 }
 
@@ -874,4 +960,66 @@ fn to_iso(p: &Pose) -> Isometry3<f64> {
             r.w as f64, r.x as f64, r.y as f64, r.z as f64,
         )),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::Joints;
+    use rand::{RngExt, SeedableRng};
+
+    /// The capsule test of a sweep never says "far" of an object that some arm shape's capsule
+    /// comes within the gap of, anywhere along the step (poses interpolated as substeps are).
+    #[test]
+    fn a_sweep_is_near_whatever_a_capsule_passes_within_the_gap_of() {
+        let config = Config::default();
+        let robot = Ur5::embedded();
+        let engine = Spatial::new(&config, &robot);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let everywhere = Aabb::new(Vector::splat(-1e3), Vector::splat(1e3));
+        let (mut near, mut far) = (0, 0);
+        for _ in 0..400 {
+            let qa: Joints = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+            let qb: Joints = std::array::from_fn(|k| qa[k] + rng.random_range(-0.05..0.05));
+            let (a, b) = (engine.arm_pose(&qa), engine.arm_pose(&qb));
+            let mut sweep = engine.swept(&a, &b, None);
+            // Only the capsules decide.
+            for s in &mut sweep.shapes {
+                s.aabb = everywhere;
+            }
+            let c = a.tool.translation.vector;
+            let centre = Isometry3::translation(
+                c.x + rng.random_range(-0.15..0.15),
+                c.y + rng.random_range(-0.15..0.15),
+                c.z + rng.random_range(-0.15..0.15),
+            );
+            let (h, r) = (engine.half_height, engine.radius);
+            let object = axis_segment(&centre, h);
+            let said = sweep.near(&everywhere, (object, r), 0.0);
+            let closest = (0..=20)
+                .map(|k| interpolate(&a, &b, k as f64 / 20.0))
+                .flat_map(|pose| {
+                    engine
+                        .shapes
+                        .iter()
+                        .zip(&pose.shapes)
+                        .map(|(s, p)| {
+                            let (p0, p1) = axis_segment(p, s.capsule.0);
+                            segment_distance(p0, p1, object.0, object.1) - s.capsule.1 - r
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .fold(f64::INFINITY, f64::min);
+            if closest < ACTIVATION_GAP {
+                assert!(said, "a capsule passes {closest} m from the object");
+            }
+            if said {
+                near += 1;
+            } else {
+                far += 1;
+            }
+        }
+        // Both answers occur, so the test says something.
+        assert!(near > 20 && far > 20, "{near} near, {far} far");
+    }
 }

@@ -84,7 +84,7 @@ impl Geometry {
 
     /// A capsule about the shape's z axis that holds it: (half length of its segment,
     /// radius).
-    fn enclosing_capsule(&self) -> (f64, f64) {
+    pub(crate) fn enclosing_capsule(&self) -> (f64, f64) {
         match *self {
             Geometry::Cylinder {
                 radius,
@@ -521,7 +521,12 @@ impl LinkShape {
 
 /// The distance between segments [p0, p1] and [q0, q1] (either may be a point): the
 /// closest points by clamping the parameters of the lines' closest points.
-fn segment_distance(p0: Vector3<f64>, p1: Vector3<f64>, q0: Vector3<f64>, q1: Vector3<f64>) -> f64 {
+pub(crate) fn segment_distance(
+    p0: Vector3<f64>,
+    p1: Vector3<f64>,
+    q0: Vector3<f64>,
+    q1: Vector3<f64>,
+) -> f64 {
     let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
     let (a, e, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
     const TINY: f64 = 1e-18;
