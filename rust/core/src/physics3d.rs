@@ -2,7 +2,8 @@
 //!
 //! The table is a fixed cuboid with its top at z = 0 and the configured extent, so an
 //! object pushed past its edge falls. The objects are dynamic upright cylinders (the
-//! scene's radius, `scene.object_height`, `scene.object_mass`) under gravity. Each of the
+//! scene's radius, `scene.object_height`, `scene.object_mass`, their edges rounded by 2 mm)
+//! under gravity. Each of the
 //! arm's collision shapes ([`crate::robot::collision`], the URDF's `<collision>` primitives
 //! and the optional gripper box) is a kinematic position-based body, posed every step by
 //! forward kinematics of the action's time-parameterised joint trajectory
@@ -32,6 +33,10 @@
 //!   more than [`ACTIVATION_GAP`] from every object, time runs on without physics, and the
 //!   kinematic bodies are teleported to where the trajectory is when physics resumes.
 //!
+//! A contact pair of an arm shape and an object, or of two objects, whose enclosing capsules
+//! are beyond rapier's prediction distance is dropped before its narrow phase (a slanted
+//! link's AABB overlaps objects far from it).
+//!
 //! An object that touched nothing but the table keeps its exact centre: a resting
 //! cylinder's table contact drifts it by tenths of a millimetre over seconds, solver noise
 //! that would otherwise count as a move.
@@ -60,6 +65,12 @@ use std::sync::Arc;
 /// Gap (m) between AABBs under which an object enters the world, or physics runs: above
 /// rapier's contact prediction distance (2 cm), so contacts exist before anything touches.
 pub const ACTIVATION_GAP: f64 = 0.03;
+
+/// How much the objects' edges are rounded (m; at most a quarter of their radius and half
+/// height): the shallow contacts of a round cylinder (resting on the table, against a
+/// neighbour) are found by GJK on its core, where a sharp-edged one's overlaps need EPA, which
+/// was a tenth of a 3D push's time.
+const EDGE_ROUNDING: f64 = 0.002;
 
 /// Speed (m/s; spin as rim speed) under which a body is at rest.
 pub const QUIET_SPEED: f64 = 2e-4;
@@ -328,20 +339,7 @@ impl Spatial {
         self.shapes.clear();
         let shapes = self.robot.collision().shapes().to_vec();
         for (k, s) in shapes.iter().enumerate() {
-            let builder = match s.geometry {
-                Geometry::Box { half } => {
-                    ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
-                }
-                Geometry::Cylinder {
-                    radius,
-                    half_length,
-                } => ColliderBuilder::cylinder(half_length as f32, radius as f32),
-                Geometry::Capsule {
-                    radius,
-                    half_length,
-                } => ColliderBuilder::capsule_z(half_length as f32, radius as f32),
-                Geometry::Sphere { radius } => ColliderBuilder::ball(radius as f32),
-            };
+            let builder = shape_collider(&s.geometry);
             let thinnest = match s.geometry {
                 Geometry::Box { half } => half.iter().copied().fold(f64::INFINITY, f64::min),
                 Geometry::Cylinder {
@@ -456,6 +454,9 @@ impl Spatial {
         // True when the kinematic bodies lag the trajectory (after a stretch without physics).
         let mut stale = false;
         let mut touching: Vec<(usize, usize, usize)> = Vec::new();
+        let far = FarPairs {
+            prediction: self.world.integration_parameters.prediction_distance() as f64,
+        };
         for k in 1..=steps + self.settle_steps {
             let t = timing.step_time(k, self.dt);
             let (segment, _) = timing.segment_at(t).expect("segments");
@@ -500,7 +501,7 @@ impl Spatial {
                 };
                 report.max_travel = report.max_travel.max(self.travel(&prev, &target));
                 self.place_arm(&target, grip, false);
-                self.world.step();
+                self.world.step_with_events(&far, &());
                 report.steps += 1;
                 self.record_contacts(timing, &starts, t, &mut touching, &mut report);
                 self.drop_fallen(&mut report);
@@ -534,6 +535,16 @@ impl Spatial {
         report
     }
 
+    /// An object's collider, along its y axis (rapier's cylinders run along y).
+    fn object_collider(&self) -> ColliderBuilder {
+        let edge = EDGE_ROUNDING.min(0.25 * self.radius.min(self.half_height));
+        ColliderBuilder::round_cylinder(
+            (self.half_height - edge) as f32,
+            (self.radius - edge) as f32,
+            edge as f32,
+        )
+    }
+
     /// Puts object `i` into the world standing upright where it rests (`picked`: it ignores
     /// the arm).
     fn insert(&mut self, i: usize, picked: bool) {
@@ -559,12 +570,13 @@ impl Spatial {
                     self.half_height as f32,
                 ))
                 .can_sleep(false),
-            ColliderBuilder::cylinder(self.half_height as f32, self.radius as f32)
+            self.object_collider()
                 .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
                 .mass(self.mass)
                 .friction(self.friction)
                 .restitution(self.restitution)
                 .collision_groups(groups)
+                .active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS)
                 .user_data((ROLE_OBJECT << 64) | i as u128),
         );
         self.objects[i] = Some(body);
@@ -629,9 +641,13 @@ impl Spatial {
         match self.objects[i] {
             Some(h) => {
                 let body = &self.world.bodies[h];
-                let c = body.colliders()[0];
                 let extra = 2.0 * speed_of(body, self.radius) * self.dt;
-                widen(self.world.colliders[c].compute_aabb(), extra)
+                // In closed form: parry's AABB of a cylinder takes six support points.
+                let cylinder = Geometry::Cylinder {
+                    radius: self.radius,
+                    half_length: self.half_height,
+                };
+                widen(aabb_of(&cylinder, &to_iso(body.position())), extra)
             }
             None => {
                 let (p, r) = (self.rest[i], self.radius as f32);
@@ -867,6 +883,78 @@ impl Spatial {
     }
 }
 
+/// A collider for an arm shape, in its parry frame ([`Geometry::to_parry`]).
+fn shape_collider(geometry: &Geometry) -> ColliderBuilder {
+    match *geometry {
+        Geometry::Box { half } => {
+            ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
+        }
+        Geometry::Cylinder {
+            radius,
+            half_length,
+        } => ColliderBuilder::cylinder(half_length as f32, radius as f32),
+        Geometry::Capsule {
+            radius,
+            half_length,
+        } => ColliderBuilder::capsule_z(half_length as f32, radius as f32),
+        Geometry::Sphere { radius } => ColliderBuilder::ball(radius as f32),
+    }
+}
+
+/// Drops each contact pair of two round shapes (cylinders, capsules, balls) whose enclosing
+/// capsules are farther apart than rapier's prediction distance, so it would get no contact:
+/// an inclined link's AABB overlaps objects it is far from, and these pairs' GJK runs were a
+/// third of the narrow phase.
+struct FarPairs {
+    /// rapier's contact prediction distance (m).
+    prediction: f64,
+}
+
+impl PhysicsHooks for FarPairs {
+    fn filter_contact_pair(&self, cx: &PairFilterContext) -> Option<SolverFlags> {
+        let (a, b) = (&cx.colliders[cx.collider1], &cx.colliders[cx.collider2]);
+        (!farther_than(a, b, self.prediction)).then(SolverFlags::default)
+    }
+}
+
+/// Whether colliders `a` and `b` are round shapes whose enclosing capsules are more than `d`
+/// (m) apart.
+fn farther_than(a: &Collider, b: &Collider, d: f64) -> bool {
+    match (enclosing_capsule(a), enclosing_capsule(b)) {
+        (Some(((p0, p1), r1)), Some(((q0, q1), r2))) => {
+            segment_distance(p0, p1, q0, q1) - r1 - r2 > d
+        }
+        _ => false,
+    }
+}
+
+/// A capsule enclosing a collider's shape, in the world: its segment and radius, for the
+/// round shapes only.
+fn enclosing_capsule(c: &Collider) -> Option<(Segment, f64)> {
+    let shape = c.shape();
+    let v = |p: Vector| Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+    let ((a, b), radius) = if let Some(cyl) = shape.as_cylinder() {
+        // rapier's cylinders run along y.
+        let h = Vector3::new(0.0, cyl.half_height as f64, 0.0);
+        ((-h, h), cyl.radius)
+    } else if let Some(rc) = shape.as_round_cylinder() {
+        let h = Vector3::new(0.0, rc.inner_shape.half_height as f64, 0.0);
+        ((-h, h), rc.inner_shape.radius + rc.border_radius)
+    } else if let Some(cap) = shape.as_capsule() {
+        ((v(cap.segment.a), v(cap.segment.b)), cap.radius)
+    } else {
+        (Default::default(), shape.as_ball()?.radius)
+    };
+    let pose = to_iso(c.position());
+    Some((
+        (
+            pose.transform_point(&a.into()).coords,
+            pose.transform_point(&b.into()).coords,
+        ),
+        radius as f64,
+    ))
+}
+
 /// The arm poses a fraction `f` of the way from `a` to `b` (each shape's translation
 /// interpolated linearly, its rotation spherically).
 fn interpolate(a: &ArmPose, b: &ArmPose, f: f64) -> ArmPose {
@@ -967,6 +1055,59 @@ mod tests {
     use super::*;
     use crate::robot::Joints;
     use rand::{RngExt, SeedableRng};
+
+    /// The pair filter drops only pairs that have no contact: for every arm shape at random
+    /// configurations and an object placed at random near the tool, parry finds no contact
+    /// within the prediction distance whenever [`farther_than`] says the two are farther apart.
+    #[test]
+    fn the_pair_filter_drops_only_pairs_without_contacts() {
+        let config = Config::default();
+        let robot = Ur5::embedded();
+        let engine = Spatial::new(&config, &robot);
+        let prediction = engine.world.integration_parameters.prediction_distance();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut dropped, mut kept, mut touching) = (0, 0, 0);
+        for _ in 0..300 {
+            let q: Joints = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+            let arm = engine.arm_pose(&q);
+            let c = arm.tool.translation.vector;
+            let spot = Isometry3::translation(
+                c.x + rng.random_range(-0.2..0.2),
+                c.y + rng.random_range(-0.2..0.2),
+                c.z + rng.random_range(-0.2..0.2),
+            ) * UnitQuaternion::from_euler_angles(
+                std::f64::consts::FRAC_PI_2 + rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+                0.0,
+            );
+            let object = engine.object_collider().position(to_pose(&spot)).build();
+            for (s, pose) in robot.collision().shapes().iter().zip(&arm.shapes) {
+                let link = shape_collider(&s.geometry)
+                    .position(to_pose(&(pose * s.geometry.to_parry())))
+                    .build();
+                let contact = rapier3d::parry::query::contact(
+                    link.position(),
+                    link.shape(),
+                    object.position(),
+                    object.shape(),
+                    prediction,
+                )
+                .unwrap();
+                if farther_than(&link, &object, prediction as f64) {
+                    assert!(contact.is_none(), "{} dropped with {contact:?}", s.link);
+                    dropped += 1;
+                } else {
+                    kept += 1;
+                    touching += usize::from(contact.is_some_and(|c| c.dist <= 0.0));
+                }
+            }
+        }
+        // All three cases occur, so the test says something.
+        assert!(
+            dropped > 100 && kept > 100 && touching > 10,
+            "{dropped} dropped, {kept} kept, {touching} overlapping"
+        );
+    }
 
     /// The capsule test of a sweep never says "far" of an object that some arm shape's capsule
     /// comes within the gap of, anywhere along the step (poses interpolated as substeps are).
