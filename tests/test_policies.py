@@ -3,6 +3,8 @@ scenes, and single vs batched agreement."""
 
 from __future__ import annotations
 
+import multiprocessing
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -205,3 +207,22 @@ def test_policies_pickle_and_decide_alike() -> None:
         for again in (pickle.loads(pickle.dumps(policy)), copy.deepcopy(policy)):
             assert type(again) is type(policy) and again.config == policy.config
             assert again.predict(obs)[0].tolist() == policy.predict(obs)[0].tolist()
+
+
+def _greedy_decision() -> None:
+    env = gym.make(ID)
+    obs, _ = env.reset(seed=3)
+    GreedyPolicy().predict(obs)
+
+
+def test_a_planner_decides_in_a_forked_child_after_its_parent_did() -> None:
+    """rayon's global pool does not survive fork: a child forked after its parent ran a
+    planner (multiprocessing's default on Linux, the experiment's worker processes) used to
+    wait forever on its first decision."""
+    _greedy_decision()
+    child = multiprocessing.get_context("fork").Process(target=_greedy_decision)
+    child.start()
+    child.join(120)
+    if child.exitcode is None:
+        child.kill()
+    assert child.exitcode == 0, f"the forked child's decision: exit code {child.exitcode}"

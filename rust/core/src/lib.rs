@@ -9,6 +9,7 @@ pub mod footprint;
 pub mod physics;
 pub mod physics3d;
 pub mod planner;
+pub mod pool;
 pub mod push;
 pub mod push_memo;
 pub mod render;

@@ -223,10 +223,12 @@ pub fn search(
     candidates: &[Candidate],
     pushes: &[SweepLine],
 ) -> Result<Vec<Score>, TimingError> {
-    candidates
-        .par_iter()
-        .map(|&c| evaluate(robot, cfg, band, c, pushes))
-        .collect()
+    crate::pool::install(|| {
+        candidates
+            .par_iter()
+            .map(|&c| evaluate(robot, cfg, band, c, pushes))
+            .collect()
+    })
 }
 
 /// Scores each IK branch of `candidate` at the sweep starts of `pushes`, each branch alone.

@@ -485,15 +485,17 @@ impl Task {
             .map(|p| p.as_ref().ok().and_then(|p| self.recall(p)))
             .collect();
         let (scene, model, spares) = (&self.state.scene, &*self.model, &self.spares);
-        let simulated: Vec<_> = actions
-            .par_iter()
-            .zip(&plans)
-            .zip(&recalled)
-            .map(|((&a, plan), recalled)| match (plan, recalled) {
-                (Ok(p), None) => Some(spares.with(model, |e| e.execute_traced(scene, a, p))),
-                _ => None,
-            })
-            .collect();
+        let simulated: Vec<_> = crate::pool::install(|| {
+            actions
+                .par_iter()
+                .zip(&plans)
+                .zip(&recalled)
+                .map(|((&a, plan), recalled)| match (plan, recalled) {
+                    (Ok(p), None) => Some(spares.with(model, |e| e.execute_traced(scene, a, p))),
+                    _ => None,
+                })
+                .collect()
+        });
         let mut out = Vec::with_capacity(actions.len());
         for (((&a, plan), recalled), simulated) in
             actions.iter().zip(plans).zip(recalled).zip(simulated)
