@@ -641,7 +641,7 @@ impl Spatial {
         match self.objects[i] {
             Some(h) => {
                 let body = &self.world.bodies[h];
-                let extra = 2.0 * speed_of(body, self.radius) * self.dt;
+                let extra = self.step_reach(body);
                 // In closed form: parry's AABB of a cylinder takes six support points.
                 let cylinder = Geometry::Cylinder {
                     radius: self.radius,
@@ -676,16 +676,19 @@ impl Spatial {
         }
     }
 
+    /// How far an object's body may move in a step (m): twice its speed's worth, for the
+    /// near tests of [`Spatial::object_aabb`] and [`Spatial::object_capsule`].
+    fn step_reach(&self, body: &RigidBody) -> f64 {
+        2.0 * speed_of(body, self.radius) * self.dt
+    }
+
     /// Object `i`'s enclosing capsule (segment, radius), and how far it may move in a step
     /// (m), as [`Spatial::object_aabb`] has it.
     fn object_capsule(&self, i: usize) -> ((Segment, f64), f64) {
         let (pose, extra) = match self.objects[i] {
             Some(h) => {
                 let body = &self.world.bodies[h];
-                (
-                    to_iso(body.position()),
-                    2.0 * speed_of(body, self.radius) * self.dt,
-                )
+                (to_iso(body.position()), self.step_reach(body))
             }
             None => {
                 let p = self.rest[i];
