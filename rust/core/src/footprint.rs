@@ -73,6 +73,20 @@ impl Slice {
         }
     }
 
+    /// Whether `p` is within `d` (m) of the hull by more than any rounding of the distance:
+    /// nearer than `d (1 - 1e-9)` to one of its edges by squared length (no `hypot` taken),
+    /// or inside it. The edges about vertex `hint` are tried first: when the hull is a
+    /// slightly moved copy of the one `p` is a vertex of, at rank `hint`, its nearest point
+    /// is usually there.
+    fn surely_within(&self, p: [f64; 2], d: f64, hint: usize) -> bool {
+        let n = self.hull.len();
+        let margin = d * (1.0 - 1e-9);
+        // Below zero for `d = 0`, so that an underflowing squared length proves nothing.
+        let bound = margin * margin - 1e-300;
+        let near = |k: usize| square(edge_offset(&self.hull, k % n, p)) <= bound;
+        near(hint + n - 1) || near(hint) || polygon_contains(&self.hull, p) || (0..n).any(near)
+    }
+
     /// Signed distance from `p` to the bounding box: no more than the distance to the hull,
     /// which the box holds.
     fn box_distance(&self, p: [f64; 2]) -> f64 {
@@ -180,12 +194,18 @@ impl Footprint {
     /// the largest distance from a vertex of its slices to `before`, 0 when every vertex is
     /// inside it. Vertices within `floor` of `before` are not measured exactly.
     pub fn reach_beyond(&self, before: &Footprint, floor: f64) -> f64 {
-        self.slices
-            .iter()
-            .flat_map(|s| &s.hull)
-            .fold(floor.max(0.0), |reach, &p| {
-                reach.max(before.min_distance(p, reach, f64::INFINITY))
-            })
+        let mut reach = floor.max(0.0);
+        for s in &self.slices {
+            // The same shape a step before holds, or nearly holds, most of its vertices: a
+            // vertex surely within `reach` of it cannot raise the reach.
+            let own = before.slices.iter().find(|b| b.shape == s.shape);
+            for (k, &p) in s.hull.iter().enumerate() {
+                if !own.is_some_and(|o| o.surely_within(p, reach, k)) {
+                    reach = reach.max(before.min_distance(p, reach, f64::INFINITY));
+                }
+            }
+        }
+        reach
     }
 
     /// The bounds `[u_min, u_max, v_min, v_max]` of the footprint in the frame at `origin`
@@ -472,7 +492,9 @@ fn clip_segment(a: Vector3<f64>, b: Vector3<f64>, band: f64, out: &mut Vec<[f64;
 /// The convex hull of `points`, counter-clockwise, without collinear points (Andrew's
 /// monotone chain; sorts `points`).
 pub fn convex_hull(points: &mut [[f64; 2]]) -> Vec<[f64; 2]> {
-    points.sort_by(|p, q| p[0].total_cmp(&q[0]).then(p[1].total_cmp(&q[1])));
+    // Points equal in this order are equal bit for bit, so an unstable sort gives the same
+    // hull (and needs no scratch buffer).
+    points.sort_unstable_by(|p, q| p[0].total_cmp(&q[0]).then(p[1].total_cmp(&q[1])));
     let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
         (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
     };
@@ -524,14 +546,7 @@ pub fn polygon_signed_distance(hull: &[[f64; 2]], p: [f64; 2]) -> f64 {
             .fold(f64::INFINITY, f64::min);
         return -depth;
     }
-    // `p` less the nearest point of edge k.
-    let offset = |k: usize| {
-        let (e, w) = polygon_edge(hull, k, p);
-        let len2 = e[0] * e[0] + e[1] * e[1];
-        let t = ((w[0] * e[0] + w[1] * e[1]) / len2).clamp(0.0, 1.0);
-        [w[0] - e[0] * t, w[1] - e[1] * t]
-    };
-    let square = |v: [f64; 2]| v[0] * v[0] + v[1] * v[1];
+    let offset = |k: usize| edge_offset(hull, k, p);
     let least = (0..n)
         .map(|k| square(offset(k)))
         .fold(f64::INFINITY, f64::min);
@@ -543,6 +558,19 @@ pub fn polygon_signed_distance(hull: &[[f64; 2]], p: [f64; 2]) -> f64 {
         .filter(|&v| square(v) <= candidate)
         .map(|v| libm::hypot(v[0], v[1]))
         .fold(f64::INFINITY, f64::min)
+}
+
+/// `p` less the nearest point of edge `k` of `hull`.
+fn edge_offset(hull: &[[f64; 2]], k: usize, p: [f64; 2]) -> [f64; 2] {
+    let (e, w) = polygon_edge(hull, k, p);
+    let len2 = e[0] * e[0] + e[1] * e[1];
+    let t = ((w[0] * e[0] + w[1] * e[1]) / len2).clamp(0.0, 1.0);
+    [w[0] - e[0] * t, w[1] - e[1] * t]
+}
+
+/// The squared length of `v`.
+fn square(v: [f64; 2]) -> f64 {
+    v[0] * v[0] + v[1] * v[1]
 }
 
 /// Edge `k` of `hull` (to the next vertex), and `p` from its start.
@@ -656,19 +684,25 @@ mod tests {
 
     #[test]
     fn reach_beyond_with_a_floor_is_the_larger_of_both() {
-        let dir = [0.0, 1.0];
-        let before = arm_footprint([-0.55, -0.1], dir);
-        for step in [0.0005, 0.002, 0.02] {
-            let next = arm_footprint([-0.55, -0.1 + step], dir);
-            let plain = next
-                .slices
-                .iter()
-                .flat_map(|s| &s.hull)
-                .map(|&p| before.signed_distance(p).max(0.0))
-                .fold(0.0, f64::max);
-            assert!(plain > 0.0);
-            for floor in [0.0, 0.5 * plain, plain, 2.0 * plain] {
-                assert_eq!(next.reach_beyond(&before, floor), plain.max(floor));
+        let cases = [
+            ([-0.55, -0.1], [0.0, 1.0]),
+            ([-0.5, 0.1], [0.6, -0.8]),
+            ([-0.45, -0.25], [-0.8, 0.6]),
+        ];
+        for (c, dir) in cases {
+            let before = arm_footprint(c, dir);
+            for step in [0.0005, 0.002, 0.02] {
+                let next = arm_footprint([c[0] + step * dir[0], c[1] + step * dir[1]], dir);
+                let plain = next
+                    .slices
+                    .iter()
+                    .flat_map(|s| &s.hull)
+                    .map(|&p| before.signed_distance(p).max(0.0))
+                    .fold(0.0, f64::max);
+                assert!(plain > 0.0);
+                for floor in [0.0, 0.5 * plain, plain, 2.0 * plain] {
+                    assert_eq!(next.reach_beyond(&before, floor), plain.max(floor));
+                }
             }
         }
     }
