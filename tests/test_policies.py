@@ -213,12 +213,13 @@ def _greedy_decision() -> None:
     env = gym.make(ID)
     obs, _ = env.reset(seed=3)
     GreedyPolicy().predict(obs)
+    GreedyPolicy().predict(np.stack([obs, obs]))
 
 
 def test_a_planner_decides_in_a_forked_child_after_its_parent_did() -> None:
     """rayon's global pool does not survive fork: a child forked after its parent ran a
     planner (multiprocessing's default on Linux, the experiment's worker processes) used to
-    wait forever on its first decision."""
+    wait forever on its first decision, and on its first batch of decisions."""
     _greedy_decision()
     child = multiprocessing.get_context("fork").Process(target=_greedy_decision)
     child.start()

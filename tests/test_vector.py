@@ -3,6 +3,7 @@ the thread count; NEXT_STEP autoreset; bad input."""
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
 from typing import Any
 
@@ -274,3 +275,24 @@ def test_normalize_observation_and_clip_reward_transform_the_batch() -> None:
     np.testing.assert_array_equal(wrewards, np.clip(rewards, -6.0, -1.0))
     assert (rewards < -6.0).any() and (rewards > -1.0).any()  # both bounds were exercised
     assert wrapped.unwrapped.action_masks().shape == (4, 20)
+
+
+def test_a_batch_steps_in_a_child_forked_after_it_stepped() -> None:
+    """A batch's own pool does not survive fork either (its threads stay in the parent): a
+    child stepping a batch its parent had built and stepped used to wait forever."""
+    env = SortVectorEnv(num_envs=3, threads=2)
+    env.reset(seed=0)
+    actions = np.zeros(3, dtype=np.int64)
+    env.step(actions)
+
+    def step_again() -> None:
+        env.reset(seed=1)
+        env.step(actions)
+
+    child = multiprocessing.get_context("fork").Process(target=step_again)
+    child.start()
+    child.join(120)
+    if child.exitcode is None:
+        child.kill()
+    assert child.exitcode == 0, f"the forked child's step: exit code {child.exitcode}"
+    env.step(actions)

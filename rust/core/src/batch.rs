@@ -6,6 +6,7 @@
 //! (cheaply, without their plan caches) and rolled back, since an autoreset can fail after
 //! other envs have stepped.
 
+use crate::pool::ProcessPool;
 use crate::render::{RenderError, Renderer};
 use crate::robot::timing::Motion;
 use crate::task::{ActionKind, Model, Status, Task, TaskError, TaskState};
@@ -134,7 +135,7 @@ pub struct Batch {
     painters: Vec<Option<Painter>>,
     /// Envs whose episode ended in the last step (NextStep resets them on the next).
     done: Vec<bool>,
-    pool: rayon::ThreadPool,
+    pool: ProcessPool,
     autoreset: Autoreset,
     buffers: Buffers,
     /// The masks buffer is behind the envs' state.
@@ -169,13 +170,10 @@ impl Batch {
                 });
             }
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| BatchError::ThreadPool {
-                threads,
-                message: e.to_string(),
-            })?;
+        let pool = ProcessPool::new(threads).map_err(|e| BatchError::ThreadPool {
+            threads,
+            message: e.to_string(),
+        })?;
         let tasks: Vec<Task> = (0..n_envs).map(|_| Task::new(model.clone())).collect();
         let config = &model.config;
         let painters = (0..n_envs)

@@ -6,6 +6,7 @@ use crate::errors::guard;
 use forearm_push_core::planner::{
     Evaluator, MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_SIMULATIONS,
 };
+use forearm_push_core::pool;
 use forearm_push_core::task::Task;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -228,15 +229,17 @@ impl PyPlanner {
         let chunk = rows.len().div_ceil(workers.len()).max(1);
         let out: PyResult<Result<Vec<Vec<i64>>, PlannerError>> = guard(|| {
             Ok(py.detach(|| {
-                workers
-                    .par_iter_mut()
-                    .zip(rows.par_chunks(chunk))
-                    .map(|(planner, rows)| {
-                        rows.iter()
-                            .map(|o| planner.decide(o).map(or_zero))
-                            .collect()
-                    })
-                    .collect()
+                pool::install(|| {
+                    workers
+                        .par_iter_mut()
+                        .zip(rows.par_chunks(chunk))
+                        .map(|(planner, rows)| {
+                            rows.iter()
+                                .map(|o| planner.decide(o).map(or_zero))
+                                .collect()
+                        })
+                        .collect()
+                })
             }))
         });
         self.take_error()?;
