@@ -24,6 +24,11 @@ def test_the_key_is_validated_by_name() -> None:
         gym.make(ID, execution="3d", topple_angle=120.0)
     with pytest.raises(forearm_push.ConfigError, match=r"scene\.object_height"):
         gym.make(ID, object_height=-0.1)
+    with pytest.raises(forearm_push.ConfigError, match=r"physics3d\.edge_rounding.*>= 0"):
+        gym.make(ID, execution="3d", edge_rounding=-0.001)
+    # A quarter of the 3 cm radius.
+    with pytest.raises(forearm_push.ConfigError, match=r"physics3d\.edge_rounding.*0\.0075"):
+        gym.make(ID, execution="3d", edge_rounding=0.01)
 
 
 def test_check_env_is_clean_in_3d() -> None:
@@ -90,6 +95,15 @@ def test_a_3d_step_reports_its_contacts_and_predict_stays_2d() -> None:
 def test_3d_runs_are_deterministic() -> None:
     actions = valid_actions(gym.make(ID, execution="3d"), np.random.default_rng(3), 6)
     assert rollout(actions) == rollout(actions)
+
+
+def test_sharp_edges_are_plain_cylinders_and_change_the_outcome() -> None:
+    actions = valid_actions(gym.make(ID, execution="3d"), np.random.default_rng(3), 6)
+    sharp = rollout(actions, edge_rounding=0.0)
+    assert sharp == rollout(actions, edge_rounding=0.0)
+    # The reset state is the scene's either way; the contacts of the steps differ.
+    assert sharp[0] == rollout(actions)[0]
+    assert sharp != rollout(actions)
 
 
 def test_vector_and_sb3_envs_match_single_envs_in_3d() -> None:

@@ -135,10 +135,10 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     ``execution="3d"`` (``physics.execution``, default ``"2d"``) executes each step with the
     arm's URDF collision shapes along its joint trajectory in rapier3d, the objects
-    cylinders of ``scene.object_height`` (edges rounded by 2 mm) on a table; the observation
-    is that outcome, while
+    cylinders of ``scene.object_height`` on a table; the observation is that outcome, while
     ``predict()`` and the planners keep the 2D model. ``[physics3d]`` holds its
-    ``time_step``, ``solver_substeps`` and ``topple_angle`` (degrees).
+    ``time_step``, ``solver_substeps``, ``topple_angle`` (degrees) and ``edge_rounding``
+    (the cylinders' rounded edges, default 2 mm; 0 for sharp ones).
 
     A keyword that names no config key raises ``forearm_push.UnexpectedKeywordError``, a
     ``TypeError`` (as for any unexpected keyword argument) and a ``ConfigError``.
@@ -186,8 +186,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
       against the table and the base with the arm's URDF shapes.
     * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose; its
       pushes are planned on the IK branch their timed sweep executes.
-    * Both, ``execution="3d"`` only: the cylinders' edges rounded by 2 mm and far contact
-      pairs skipped, for speed; 3D outcomes changed (2D unchanged).
+    * Both, ``execution="3d"`` only: the cylinders' edges rounded by 2 mm
+      (``physics3d.edge_rounding = 0`` restores sharp ones) and far contact pairs skipped,
+      for speed; 3D outcomes changed (2D unchanged).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012

@@ -237,6 +237,9 @@ pub struct Physics3dConfig {
     /// An object whose axis ends tilted from the vertical by more than this has toppled
     /// (degrees).
     pub topple_angle: f64,
+    /// How much the objects' edges are rounded (m; 0: sharp), at most a quarter of their
+    /// radius and of their half height.
+    pub edge_rounding: f64,
 }
 
 /// What a masked action does.
@@ -579,7 +582,7 @@ impl Config {
             "m: the table's size sets the longest sweep",
         );
         const GRIPPER: Rule = Rule::Between(0.0, MAX_GRIPPER, "m");
-        let floats: [(&str, f64, Rule); 48] = [
+        let floats: [(&str, f64, Rule); 49] = [
             (
                 "robot.base_radius",
                 self.robot.base_radius,
@@ -662,6 +665,11 @@ impl Config {
                 self.physics3d.topple_angle,
                 Rule::PositiveUpTo(90.0, "degrees of tilt"),
             ),
+            (
+                "physics3d.edge_rounding",
+                self.physics3d.edge_rounding,
+                Rule::NonNegative,
+            ),
             ("scene.workspace_x[0]", s.workspace_x[0], EXTENT),
             ("scene.workspace_x[1]", s.workspace_x[1], EXTENT),
             ("scene.workspace_y[0]", s.workspace_y[0], EXTENT),
@@ -732,6 +740,18 @@ impl Config {
                 "push.clearance_scale",
                 p.clearance_scale,
                 ">= 1",
+            ));
+        }
+        // A round cylinder's core keeps a quarter of the radius and half height at least.
+        let most_rounding = 0.25 * s.object_radius.min(0.5 * s.object_height);
+        if self.physics3d.edge_rounding > most_rounding {
+            return Err(out_of_range(
+                "physics3d.edge_rounding",
+                self.physics3d.edge_rounding,
+                &format!(
+                    "in [0, {most_rounding}] m: a quarter of scene.object_radius and of half \
+                     scene.object_height"
+                ),
             ));
         }
         // The pusher's travel per physics step sets how many steps a sweep takes.

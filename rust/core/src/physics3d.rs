@@ -66,12 +66,6 @@ use std::sync::Arc;
 /// rapier's contact prediction distance (2 cm), so contacts exist before anything touches.
 pub const ACTIVATION_GAP: f64 = 0.03;
 
-/// How much the objects' edges are rounded (m; at most a quarter of their radius and half
-/// height): the shallow contacts of a round cylinder (resting on the table, against a
-/// neighbour) are found by GJK on its core, where a sharp-edged one's overlaps need EPA, which
-/// was a tenth of a 3D push's time.
-const EDGE_ROUNDING: f64 = 0.002;
-
 /// Speed (m/s; spin as rim speed) under which a body is at rest.
 pub const QUIET_SPEED: f64 = 2e-4;
 
@@ -181,6 +175,8 @@ pub struct Spatial {
     picked: Option<usize>,
     radius: f64,
     half_height: f64,
+    /// `physics3d.edge_rounding` (m).
+    edge_rounding: f64,
     mass: f32,
     friction: f32,
     restitution: f32,
@@ -285,6 +281,7 @@ impl Spatial {
             picked: None,
             radius,
             half_height: 0.5 * config.scene.object_height,
+            edge_rounding: p3.edge_rounding,
             mass: config.scene.object_mass as f32,
             friction: ph.friction as f32,
             restitution: ph.restitution as f32,
@@ -535,9 +532,15 @@ impl Spatial {
         report
     }
 
-    /// An object's collider, along its y axis (rapier's cylinders run along y).
+    /// An object's collider, along its y axis (rapier's cylinders run along y), its edges
+    /// rounded by `physics3d.edge_rounding`: the shallow contacts of a round cylinder (resting
+    /// on the table, against a neighbour) are found by GJK on its core, where a sharp-edged
+    /// one's overlaps need EPA, which was a tenth of a 3D push's time.
     fn object_collider(&self) -> ColliderBuilder {
-        let edge = EDGE_ROUNDING.min(0.25 * self.radius.min(self.half_height));
+        let edge = self.edge_rounding;
+        if edge == 0.0 {
+            return ColliderBuilder::cylinder(self.half_height as f32, self.radius as f32);
+        }
         ColliderBuilder::round_cylinder(
             (self.half_height - edge) as f32,
             (self.radius - edge) as f32,
