@@ -348,7 +348,7 @@ impl Search<'_> {
 /// pick (an executable plan, so an upper bound). An object that cannot be picked now (its
 /// goal crowded, say) costs the bound on any pick, and one no action moves at all is as good
 /// as failed and also costs its failure penalty.
-fn pick_finish(task: &mut Task) -> f64 {
+pub(super) fn pick_finish(task: &mut Task) -> f64 {
     let mut finish = 0.0;
     for i in 0..task.scene().len() {
         if task.is_sorted(i) {
@@ -399,7 +399,7 @@ fn normalise(priors: &mut [f64]) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::config::Config;
     use crate::planner::{PlannerError, PlannerKind};
@@ -409,14 +409,16 @@ mod tests {
     use rayon::prelude::*;
     use std::sync::Arc;
 
-    fn model(n: usize) -> Arc<Model> {
+    /// The default model at `n` objects.
+    pub(in crate::planner) fn model(n: usize) -> Arc<Model> {
         let mut config = Config::default();
         config.scene.n_objects = [n, n];
         let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
         Arc::new(Model { config, timing })
     }
 
-    fn mcts(simulations: usize) -> PlannerKind {
+    /// MCTS at `simulations` per decision, the other parameters their defaults.
+    pub(in crate::planner) fn mcts(simulations: usize) -> PlannerKind {
         PlannerKind::Mcts(MctsParams {
             simulations,
             ..MctsParams::default()
@@ -424,7 +426,7 @@ mod tests {
     }
 
     /// A task reset with `seed` and its observation.
-    fn table(model: &Arc<Model>, seed: u64) -> (Task, Vec<f32>) {
+    pub(in crate::planner) fn table(model: &Arc<Model>, seed: u64) -> (Task, Vec<f32>) {
         let mut task = Task::new(model.clone());
         task.reset(Some(seed)).unwrap();
         let mut obs = vec![0.0; task.obs_len()];

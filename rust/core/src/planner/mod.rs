@@ -1,5 +1,6 @@
 //! Planners over the high-level actions: the paper's greedy search, its pick&place baseline,
-//! and three planners beyond the paper (time-aware greedy, beam lookahead, MCTS).
+//! three planners beyond the paper (time-aware greedy, beam lookahead, MCTS), and the
+//! exhaustive search of an episode's best plan that measures what any of them could gain.
 //!
 //! A planner needs only what an observation holds: it rebuilds the table from it, so it
 //! works through any wrapper. Random choices draw from a generator seeded by the planner's
@@ -9,9 +10,11 @@
 mod greedy;
 mod lookahead;
 mod mcts;
+mod optimum;
 
 pub use lookahead::{MAX_BEAM, MAX_DEPTH};
 pub use mcts::{Evaluator, MctsParams, Uniform, MAX_ROLLOUT, MAX_SIMULATIONS};
+pub use optimum::{optimum, Optimum, OptimumError, MAX_OPTIMUM_NODES};
 
 use crate::task::{Action, ActionKind, Model, Task};
 use greedy::score;
