@@ -73,7 +73,12 @@ def test_shipped_settings_files_are_valid() -> None:
 @pytest.mark.parametrize("text, key", [("mcts_simulations = 0", "mcts_simulations"),
                                        ("budgets = [10, -1]", "budgets"),
                                        ("budgets = 10", "budgets"),
-                                       ("budget_scenes = 0", "budget_scenes")])  # fmt: skip
+                                       ("budget_scenes = 0", "budget_scenes"),
+                                       ("optimum_nodes = -1", "optimum_nodes"),
+                                       ("optimum_nodes = 2.5", "optimum_nodes"),
+                                       ("optimum_nodes = 1000000000", "optimum_nodes"),
+                                       ('optimum_nodes = 9\nmethods = ["greedy"]',
+                                        "optimum_nodes")])  # fmt: skip
 def test_bad_mcts_settings_fail_naming_the_key(tmp_path: Path, text: str, key: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text + "\n")

@@ -5,7 +5,10 @@ the episodes spread over worker processes. Output: a table on the terminal, ``ep
 (one row per episode), ``results.csv``, ``results.json`` and ``completion_time.png`` (in the
 style of the paper's Fig. 3). With ``budgets`` set, MCTS also runs at each budget on the
 first ``budget_scenes`` scenes of every count, for its time/quality curve:
-``budget_curve.csv`` and ``budget_curve.png``.
+``budget_curve.csv`` and ``budget_curve.png``. With ``optimum_nodes`` set, every scene's best
+plan over sequences of valid actions is searched for exhaustively (``forearm_push._core.optimum``)
+and joins the table as the method ``optimum``, with ``optimum.csv`` (one row per scene: the
+plan, whether the search closed, its lower bound, nodes and CPU time).
 """
 
 from __future__ import annotations
@@ -27,17 +30,20 @@ from rich.console import Console
 from rich.table import Table
 from tqdm import tqdm
 
+from forearm_push._core import MAX_OPTIMUM_NODES, optimum
 from forearm_push.config import ConfigLike, load_config
 from forearm_push.policies import MAX_SIMULATIONS, NAMES, PlannerPolicy, make_policy
 from forearm_push.registration import SORT_V0
 
 BASELINE = "pick_place"
+#: The method name of the exhaustive search's best plans (``optimum_nodes``).
+OPTIMUM = "optimum"
 PAPER_SCALE_SCENES = 100
 PAPER_SCALE_OUT = "results/paper_scale"
 METHODS = ("pick_place", "pick_place_greedy", "greedy", "time_aware_greedy", "lookahead")
 EXPERIMENT_KEYS = {
     "n_min", "n_max", "scenes", "seed", "methods", "lookahead_depth", "lookahead_beam",
-    "mcts_simulations", "budgets", "budget_scenes", "workers", "out", "config",
+    "mcts_simulations", "budgets", "budget_scenes", "optimum_nodes", "workers", "out", "config",
 }  # fmt: skip
 
 
@@ -62,6 +68,8 @@ class Settings:
     budgets: list[int] = field(default_factory=list)
     #: Scenes per object count of the curve (the first of the experiment's).
     budget_scenes: int = 20
+    #: Node budget of each scene's exhaustive search for its best plan (0: no search).
+    optimum_nodes: int = 0
     workers: int = 0
     out: str = "results/experiment"
     config: ConfigLike = None
@@ -85,7 +93,7 @@ class Settings:
     def validate(self) -> None:
         """Raise ``SettingsError`` naming the first bad field."""
         for name in ("n_min", "n_max", "scenes", "seed", "lookahead_depth", "lookahead_beam",
-                     "mcts_simulations", "budget_scenes", "workers"):  # fmt: skip
+                     "mcts_simulations", "budget_scenes", "optimum_nodes", "workers"):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise SettingsError(f"{name} = {value!r}: need an integer")
@@ -117,6 +125,14 @@ class Settings:
             raise SettingsError(f"budgets = {self.budgets!r}: need a list of budgets")
         if self.budget_scenes < 1:
             raise SettingsError(f"budget_scenes = {self.budget_scenes}: need at least 1")
+        if not 0 <= self.optimum_nodes <= MAX_OPTIMUM_NODES:
+            raise SettingsError(
+                f"optimum_nodes = {self.optimum_nodes}: need 0 (no search) to {MAX_OPTIMUM_NODES}"
+            )
+        if self.optimum_nodes and BASELINE not in self.methods:
+            raise SettingsError(
+                f"optimum_nodes = {self.optimum_nodes} needs {BASELINE!r} in methods, its baseline"
+            )
         if not isinstance(self.out, str):
             raise SettingsError(f"out = {self.out!r}: need a folder path")
 
@@ -293,6 +309,131 @@ def run_budgets(settings: Settings, progress: bool = True) -> dict[int, list[Epi
     results = iter(run_jobs(jobs, settings.workers, progress, _run_batch))
     per_run = len(counts) * len(scenes)
     return {b: [e for _ in range(per_run) for e in next(results)] for b, _, _ in runs}
+
+
+@dataclass
+class Searched:
+    """The exhaustive search on one scene: the best plan's cost (s; time plus any failure
+    penalty), how it ends, a lower bound on every plan's cost (s; the cost itself when the
+    search closed), the nodes expanded, the CPU seconds spent, and the plan as action indices
+    (pick i is i, push i is slots + i)."""
+
+    n: int
+    scene: int
+    start_heuristic: float
+    cost: float
+    termination: str | None
+    lower_bound: float
+    closed: bool
+    nodes: int
+    cpu_seconds: float = field(compare=False)
+    plan: str
+
+
+def search_scene(n: int, k: int, settings: Settings) -> tuple[Episode, Searched]:
+    """The exhaustive search for the best plan of scene (n, k) from its start, within
+    ``settings.optimum_nodes`` nodes: as an episode of method ``optimum`` and in full."""
+    env = gym.make(SORT_V0, config=settings.config, n_objects=[n, n])
+    env.reset(seed=scene_seed(settings, n, k))
+    table = env.unwrapped
+    start = time.thread_time()
+    found = optimum(table.config, table.get_state(), settings.optimum_nodes)
+    cpu = time.thread_time() - start
+    plan = [int(a) for a in found["plan"]]
+    pushes = sum(a >= table.slots for a in plan)
+    env.close()
+    episode = Episode(
+        OPTIMUM, n, k, table.heuristic, float(found["cost"]),
+        found["termination"] == "success", len(plan) - pushes, pushes, 0, len(plan), cpu,
+    )  # fmt: skip
+    searched = Searched(
+        n, k, table.heuristic, float(found["cost"]), found["termination"],
+        float(found["lower_bound"]), bool(found["closed"]), int(found["nodes"]), cpu,
+        " ".join(map(str, plan)),
+    )  # fmt: skip
+    return episode, searched
+
+
+def _search_batch(
+    _: str, n: int, ks: list[int], settings: Settings
+) -> list[tuple[Episode, Searched]]:
+    return [search_scene(n, k, settings) for k in ks]
+
+
+def run_optimum(settings: Settings, progress: bool = True) -> list[tuple[Episode, Searched]]:
+    """The exhaustive search on every scene of ``settings``, spread over worker processes."""
+    counts = range(settings.n_min, settings.n_max + 1)
+    jobs = [(OPTIMUM, n, [k], settings) for n in counts for k in range(settings.scenes)]
+    return [r for batch in run_jobs(jobs, settings.workers, progress, _search_batch) for r in batch]
+
+
+def optimum_summary(
+    searched: list[Searched], episodes: list[Episode], methods: list[str]
+) -> list[dict[str, Any]]:
+    """Per object count (and ``n = "avg"``, the mean over counts): scenes, closed searches,
+    the CPU seconds per search, the best plans' reduction against pick&place with its 95 %
+    bootstrap interval (from :func:`mean_ci` of their costs; the optimum's when every search
+    closed), the most any plan could reduce (from the lower bounds), and each method's
+    reduction on the same scenes."""
+    rows: list[dict[str, Any]] = []
+    for n in sorted({s.n for s in searched}):
+        mine = [s for s in searched if s.n == n]
+        mean = {m: np.mean([e.time for e in episodes if e.method == m and e.n == n])
+                for m in methods}  # fmt: skip
+        base = mean[BASELINE]
+        cost, lo, hi = mean_ci(np.array([s.cost for s in mine]))
+        rows.append({
+            "n": n, "scenes": len(mine), "closed": sum(s.closed for s in mine),
+            "cpu_seconds_mean": float(np.mean([s.cpu_seconds for s in mine])),
+            "best_plan_reduction": float(1 - cost / base),
+            "best_plan_reduction_ci_low": float(1 - hi / base),
+            "best_plan_reduction_ci_high": float(1 - lo / base),
+            "reduction_bound": float(1 - np.mean([s.lower_bound for s in mine]) / base),
+            **{f"{m}_reduction": float(1 - mean[m] / base) for m in methods if m != BASELINE},
+        })  # fmt: skip
+    avg: dict[str, Any] = {"n": "avg", "scenes": len(searched),
+                           "closed": sum(s.closed for s in searched)}  # fmt: skip
+    for key in rows[0]:
+        if key not in avg:
+            avg[key] = float(np.mean([r[key] for r in rows]))
+    return [*rows, avg]
+
+
+def write_optimum(
+    searched: list[Searched], summary: list[dict[str, Any]], settings: Settings
+) -> dict[str, Path]:
+    """Write ``optimum.csv`` (per scene) and ``optimum_summary.csv`` (per count)."""
+    out = Path(settings.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"optimum": out / "optimum.csv", "optimum_summary": out / "optimum_summary.csv"}
+    with open(paths["optimum"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(asdict(searched[0])))
+        writer.writeheader()
+        writer.writerows(asdict(s) for s in searched)
+    with open(paths["optimum_summary"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(summary[0]))
+        writer.writeheader()
+        writer.writerows(summary)
+    return paths
+
+
+def print_optimum(summary: list[dict[str, Any]], methods: list[str], console: Console) -> None:
+    """The search on the terminal: per count, the closed searches, the best plans'
+    reduction against pick&place, the bound on any plan's, and ``methods``' reductions on
+    the same scenes."""
+    others = [m for m in methods if m != BASELINE]
+    table = Table(title="exhaustive search: reduction vs pick&place on the same scenes")
+    for column in ("n", "closed", "CPU s/scene", "best plan (95% CI)", "bound", *others):
+        table.add_column(column, justify="right")
+    for r in summary:
+        lo, hi = r["best_plan_reduction_ci_low"], r["best_plan_reduction_ci_high"]
+        ci = f"{100 * lo:+.1f}..{100 * hi:+.1f}"
+        table.add_row(
+            str(r["n"]), f"{r['closed']}/{r['scenes']}", f"{r['cpu_seconds_mean']:.1f}",
+            f"{100 * r['best_plan_reduction']:+.1f}% ({ci})", f"{100 * r['reduction_bound']:+.1f}%",
+            *(f"{100 * r[f'{m}_reduction']:+.1f}%" for m in others),
+        )  # fmt: skip
+    console.print(table)
 
 
 def budget_curve(by_budget: dict[int, list[Episode]]) -> list[dict[str, Any]]:
@@ -563,9 +704,20 @@ def main(settings: Settings, progress: bool = True) -> dict[str, Path]:
     """Run, print, write."""
     console = Console()
     episodes = run(settings, progress)
-    rows = summarise(episodes, settings.methods)
-    print_table(rows, settings.methods, console)
-    paths = write_outputs(episodes, rows, settings)
+    written = settings
+    if settings.optimum_nodes:
+        found = run_optimum(settings, progress)
+        searched = [s for _, s in found]
+        # Reduction bounds need the baseline's times; the methods' are compared on them.
+        summary = optimum_summary(searched, episodes, settings.methods)
+        episodes += [e for e, _ in found]
+        written = replace(settings, methods=[*settings.methods, OPTIMUM])
+    rows = summarise(episodes, written.methods)
+    print_table(rows, written.methods, console)
+    paths = write_outputs(episodes, rows, written)
+    if settings.optimum_nodes:
+        print_optimum(summary, settings.methods, console)
+        paths |= write_optimum(searched, summary, settings)
     if settings.budgets:
         curve = budget_curve(run_budgets(settings, progress))
         print_budget_curve(curve, console)

@@ -19,7 +19,7 @@ use std::sync::Arc;
 /// through its bytes.
 #[pyclass(name = "TaskState", module = "forearm_push._core", frozen)]
 pub struct PyTaskState {
-    state: TaskState,
+    pub(crate) state: TaskState,
 }
 
 #[pymethods]
@@ -95,7 +95,7 @@ fn kind_name(kind: ActionKind) -> &'static str {
     }
 }
 
-fn status_name(status: Status) -> Option<&'static str> {
+pub(crate) fn status_name(status: Status) -> Option<&'static str> {
     match status {
         Status::Running => None,
         Status::Success => Some("success"),

@@ -20,6 +20,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyTaskState>()?;
     m.add_class::<planner::PyPlanner>()?;
     m.add_class::<vector::PyBatch>()?;
+    m.add_function(wrap_pyfunction!(planner::optimum, m)?)?;
+    m.add(
+        "MAX_OPTIMUM_NODES",
+        forearm_push_core::planner::MAX_OPTIMUM_NODES,
+    )?;
     let py = m.py();
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("UrdfError", py.get_type::<errors::UrdfError>())?;

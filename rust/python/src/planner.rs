@@ -1,15 +1,17 @@
 //! `forearm_push._core.Planner`: the core planners, one decision or a batch in parallel.
 
 use crate::config::PyConfig;
-use crate::env::model;
-use crate::errors::guard;
+use crate::env::{model, status_name, PyTaskState};
+use crate::errors::{guard, ToPyErr};
 use forearm_push_core::planner::{
-    Evaluator, MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_SIMULATIONS,
+    self, Evaluator, MctsParams, PickOrder, Planner, PlannerError, PlannerKind, MAX_OPTIMUM_NODES,
+    MAX_SIMULATIONS,
 };
 use forearm_push_core::task::Task;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
 
@@ -243,4 +245,45 @@ impl PyPlanner {
         let flat: Vec<i64> = out?.map_err(to_py)?.into_iter().flatten().collect();
         Ok(PyArray1::from_vec(py, flat))
     }
+}
+
+/// The best plan of the episode in `state` (a snapshot of an env of `config`), by an
+/// exhaustive search over its sequences of valid actions within `max_nodes` expanded nodes,
+/// on the 2D model (the episode's own under `physics.execution = "2d"`; the place points
+/// are the ones the episode's seed draws). A dict: 'plan' (action indices), 'cost' (s from
+/// the state: time plus any failure penalty; inf if no plan was found), 'termination' of
+/// the plan ("success", "fallen", "stuck" or None if no plan was found), 'lower_bound' (s:
+/// no plan costs less), 'closed' (the search was exhaustive: 'cost' is the optimum) and
+/// 'nodes'. A bad budget or an ended episode raises ValueError.
+#[pyfunction]
+#[pyo3(signature = (config, state, max_nodes=1_000_000))]
+pub fn optimum<'py>(
+    py: Python<'py>,
+    config: PyRef<'py, PyConfig>,
+    state: PyRef<'py, PyTaskState>,
+    max_nodes: i64,
+) -> PyResult<Bound<'py, PyDict>> {
+    // Negative budgets get the core's message, not an overflow.
+    let max_nodes = usize::try_from(max_nodes).map_err(|_| {
+        PyValueError::new_err(format!(
+            "max_nodes = {max_nodes} is out of range: in [1, {MAX_OPTIMUM_NODES}]"
+        ))
+    })?;
+    guard(|| {
+        let mut task = Task::planar(model(&config)?);
+        task.set_state(state.state.clone())
+            .map_err(ToPyErr::to_py)?;
+        task.set_push_memo(true);
+        let found = py
+            .detach(|| planner::optimum(&mut task, max_nodes))
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let out = PyDict::new(py);
+        out.set_item("plan", found.plan)?;
+        out.set_item("cost", found.cost)?;
+        out.set_item("termination", status_name(found.status))?;
+        out.set_item("lower_bound", found.lower_bound)?;
+        out.set_item("closed", found.closed)?;
+        out.set_item("nodes", found.nodes)?;
+        Ok(out)
+    })
 }
