@@ -406,14 +406,8 @@ def write_optimum(
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"optimum": out / "optimum.csv", "optimum_summary": out / "optimum_summary.csv"}
-    with open(paths["optimum"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(asdict(searched[0])))
-        writer.writeheader()
-        writer.writerows(asdict(s) for s in searched)
-    with open(paths["optimum_summary"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(summary[0]))
-        writer.writeheader()
-        writer.writerows(summary)
+    write_csv(paths["optimum"], [asdict(r) for r in searched])
+    write_csv(paths["optimum_summary"], summary)
     return paths
 
 
@@ -587,6 +581,14 @@ def plot(rows: list[dict[str, Any]], methods: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` (dicts with the first one's keys) to ``path``, a header first."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def write_outputs(
     episodes: list[Episode], rows: list[dict[str, Any]], settings: Settings
 ) -> dict[str, Path]:
@@ -599,14 +601,8 @@ def write_outputs(
         "json": out / "results.json",
         "png": out / "completion_time.png",
     }
-    with open(paths["episodes"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(asdict(episodes[0])))
-        writer.writeheader()
-        writer.writerows(asdict(e) for e in episodes)
-    with open(paths["csv"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(paths["episodes"], [asdict(e) for e in episodes])
+    write_csv(paths["csv"], rows)
     summary = {
         "settings": asdict(settings),
         "average_reduction_vs_pick_place": {
@@ -673,10 +669,7 @@ def write_budget_curve(
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"curve_csv": out / "budget_curve.csv", "curve_png": out / "budget_curve.png"}
-    with open(paths["curve_csv"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(curve[0]))
-        writer.writeheader()
-        writer.writerows(curve)
+    write_csv(paths["curve_csv"], curve)
     plot_budget_curve(curve, references, paths["curve_png"])
     return paths
 
