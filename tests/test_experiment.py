@@ -68,8 +68,9 @@ def test_shipped_settings_files_are_valid() -> None:
     mcts = Settings.from_toml(root / "mcts.toml")
     assert mcts.scenes == 100 and "mcts" in mcts.methods and mcts.budgets
     assert "mcts" not in Settings().methods, "the default experiment stays fast"
-    optimum = Settings.from_toml(root / "optimum.toml")
-    assert optimum.optimum_nodes and optimum.seed == mcts.seed and "mcts" in optimum.methods
+    for name in ("optimum.toml", "optimum_large.toml"):
+        optimum = Settings.from_toml(root / name)
+        assert optimum.optimum_nodes and optimum.seed == mcts.seed and "mcts" in optimum.methods
 
 
 @pytest.mark.parametrize("text, key", [("mcts_simulations = 0", "mcts_simulations"),
