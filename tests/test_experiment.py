@@ -68,12 +68,20 @@ def test_shipped_settings_files_are_valid() -> None:
     mcts = Settings.from_toml(root / "mcts.toml")
     assert mcts.scenes == 100 and "mcts" in mcts.methods and mcts.budgets
     assert "mcts" not in Settings().methods, "the default experiment stays fast"
+    for name in ("optimum.toml", "optimum_large.toml"):
+        optimum = Settings.from_toml(root / name)
+        assert optimum.optimum_nodes and optimum.seed == mcts.seed and "mcts" in optimum.methods
 
 
 @pytest.mark.parametrize("text, key", [("mcts_simulations = 0", "mcts_simulations"),
                                        ("budgets = [10, -1]", "budgets"),
                                        ("budgets = 10", "budgets"),
-                                       ("budget_scenes = 0", "budget_scenes")])  # fmt: skip
+                                       ("budget_scenes = 0", "budget_scenes"),
+                                       ("optimum_nodes = -1", "optimum_nodes"),
+                                       ("optimum_nodes = 2.5", "optimum_nodes"),
+                                       ("optimum_nodes = 1000000000", "optimum_nodes"),
+                                       ('optimum_nodes = 9\nmethods = ["greedy"]',
+                                        "optimum_nodes")])  # fmt: skip
 def test_bad_mcts_settings_fail_naming_the_key(tmp_path: Path, text: str, key: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text + "\n")
