@@ -4,8 +4,9 @@
 //! are the node's valid actions. A simulation descends by the PUCT rule, expands one new
 //! child by stepping its action, evaluates it, and backs the result up. A node's value is
 //! the time spent from the root plus an estimate of the time left: by default the cost of
-//! finishing by pick&place from there (each unsorted object's planned pick, an executable
-//! plan, so the estimate is an upper bound), or what an [`Evaluator`] says. Terminal nodes are
+//! finishing by pick&place from there (each unsorted object's pick as planned at the node; the
+//! picks that follow draw their place points afresh, so it estimates a plan's cost rather
+//! than bounding it), or what an [`Evaluator`] says. Terminal nodes are
 //! exact: success costs the time spent, failure also its failure penalty
 //! (`task.failure_penalty`, as the env charges it).
 //!
@@ -344,8 +345,9 @@ impl Search<'_> {
     }
 }
 
-/// Seconds to finish the task by pick&place from its state: each unsorted object's planned
-/// pick (an executable plan, so an upper bound). An object that cannot be picked now (its
+/// Seconds to finish the task by pick&place from its state: each unsorted object's pick as
+/// planned in this state (an estimate: executed one after another, each pick draws its place
+/// point afresh). An object that cannot be picked now (its
 /// goal crowded, say) costs the bound on any pick, and one no action moves at all is as good
 /// as failed and also costs its failure penalty.
 pub(super) fn pick_finish(task: &mut Task) -> f64 {
