@@ -3,11 +3,10 @@ scenes, and single vs batched agreement."""
 
 from __future__ import annotations
 
-import multiprocessing
-
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import forked_exit_code
 
 import forearm_push
 from forearm_push.envs.sort import ForearmPushSortEnv
@@ -221,9 +220,5 @@ def test_a_planner_decides_in_a_forked_child_after_its_parent_did() -> None:
     planner (multiprocessing's default on Linux, the experiment's worker processes) used to
     wait forever on its first decision, and on its first batch of decisions."""
     _greedy_decision()
-    child = multiprocessing.get_context("fork").Process(target=_greedy_decision)
-    child.start()
-    child.join(120)
-    if child.exitcode is None:
-        child.kill()
-    assert child.exitcode == 0, f"the forked child's decision: exit code {child.exitcode}"
+    code = forked_exit_code(_greedy_decision)
+    assert code == 0, f"the forked child's decision: exit code {code}"

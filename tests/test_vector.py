@@ -3,13 +3,13 @@ the thread count; NEXT_STEP autoreset; bad input."""
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import forked_exit_code
 
 import forearm_push
 from forearm_push.vector import INFO_KEYS, SortVectorEnv
@@ -289,10 +289,6 @@ def test_a_batch_steps_in_a_child_forked_after_it_stepped() -> None:
         env.reset(seed=1)
         env.step(actions)
 
-    child = multiprocessing.get_context("fork").Process(target=step_again)
-    child.start()
-    child.join(120)
-    if child.exitcode is None:
-        child.kill()
-    assert child.exitcode == 0, f"the forked child's step: exit code {child.exitcode}"
+    code = forked_exit_code(step_again)
+    assert code == 0, f"the forked child's step: exit code {code}"
     env.step(actions)
