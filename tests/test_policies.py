@@ -9,6 +9,7 @@ import pytest
 from conftest import forked_exit_code
 
 import forearm_push
+from forearm_push._core import Planner
 from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.policies import (
     GreedyPolicy,
@@ -116,6 +117,25 @@ def test_single_and_batched_decisions_agree(policy: PlannerPolicy) -> None:
     single = [int(policy.predict(o)[0]) for o in obs]
     assert batched.dtype == np.int64 and batched.shape == (16,)
     assert batched.tolist() == single
+
+
+def test_the_lookaheads_costs_rank_its_choice_first_and_only_valid_actions() -> None:
+    env = gym.make(ID, n_objects=[6, 6])
+    obs, masks = [], []
+    for s in range(6):
+        obs.append(env.reset(seed=s)[0])
+        masks.append(env.unwrapped.action_masks())
+    policy = LookaheadPolicy(depth=2, beam=3)
+    actions, costs = policy.predict_with_costs(np.stack(obs))
+    assert actions.tolist() == policy.predict(np.stack(obs))[0].tolist()
+    assert costs.shape == (6, env.action_space.n)
+    np.testing.assert_array_equal(np.isfinite(costs), np.stack(masks))
+    np.testing.assert_array_equal(costs[np.arange(6), actions], costs.min(axis=1))
+    one, one_costs = policy.predict_with_costs(obs[2])
+    assert one == actions[2]
+    np.testing.assert_array_equal(one_costs, costs[2])
+    with pytest.raises(ValueError, match="only the lookahead planner has action costs"):
+        Planner(GreedyPolicy().config, "greedy").decide_batch_with_costs(np.stack(obs))
 
 
 def test_planners_read_the_goal_relative_layout_alike() -> None:

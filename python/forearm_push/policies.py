@@ -172,6 +172,19 @@ class LookaheadPolicy(PlannerPolicy):
         self.depth, self.beam = depth, beam
         super().__init__(env, seed, config=config, depth=depth, beam=beam)
 
+    def predict_with_costs(
+        self, observation: NDArray[np.float32]
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """:meth:`predict`'s actions with the search's estimated completion time (s) through
+        each action, for one state observation (an action and ``(action_space,)`` costs) or
+        a batch (``(B,)`` and ``(B, action_space)``): infinite for the invalid actions,
+        least for the chosen one. An action whose nodes the beam dropped costs its estimate
+        when dropped (never less than the chosen one's), so costs rank the actions without
+        all being completion times of plans the search finished."""
+        obs = self._state_observation(observation)
+        actions, costs = self._planner.decide_batch_with_costs(np.atleast_2d(obs))
+        return (actions[0], costs[0]) if obs.ndim == 1 else (actions, costs)
+
 
 #: Most MCTS simulations per decision (the core's bound: minutes of search at n = 10).
 MAX_SIMULATIONS = 100_000

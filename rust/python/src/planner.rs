@@ -9,7 +9,8 @@ use forearm_push_core::planner::{
 };
 use forearm_push_core::pool;
 use forearm_push_core::task::Task;
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -18,6 +19,9 @@ use std::sync::{Arc, Mutex};
 
 /// The first error a Python evaluator raised during a decision, to raise once it returns.
 type Stash = Arc<Mutex<Option<PyErr>>>;
+
+/// A batch's actions (B,) and the lookahead's costs of every action (B, actions).
+type ActionsAndCosts<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f64>>);
 
 /// MCTS's priors and leaf values from a Python callable `evaluator(obs, valid) -> (priors,
 /// value)`: `obs` the node's state observation (float32), `valid` its valid actions
@@ -105,6 +109,33 @@ impl PyPlanner {
             first = first.or(e);
         }
         first.map_or(Ok(()), Err)
+    }
+
+    /// `f` on each row of `obs`, the rows shared out among the workers in parallel (on the
+    /// process's pool) with the GIL released; the first planner error raises ValueError.
+    fn per_row<T: Send>(
+        &mut self,
+        py: Python<'_>,
+        obs: PyReadonlyArray2<'_, f32>,
+        f: impl Fn(&mut Planner, &[f32]) -> Result<T, PlannerError> + Sync,
+    ) -> PyResult<Vec<T>> {
+        let arr = obs.as_array();
+        let rows: Vec<Vec<f32>> = arr.rows().into_iter().map(|r| r.to_vec()).collect();
+        let workers = &mut self.workers;
+        let chunk = rows.len().div_ceil(workers.len()).max(1);
+        let out: PyResult<Result<Vec<Vec<T>>, PlannerError>> = guard(|| {
+            Ok(py.detach(|| {
+                pool::install(|| {
+                    workers
+                        .par_iter_mut()
+                        .zip(rows.par_chunks(chunk))
+                        .map(|(planner, rows)| rows.iter().map(|o| f(planner, o)).collect())
+                        .collect()
+                })
+            }))
+        });
+        self.take_error()?;
+        Ok(out?.map_err(to_py)?.into_iter().flatten().collect())
     }
 }
 
@@ -225,28 +256,30 @@ impl PyPlanner {
         py: Python<'py>,
         obs: PyReadonlyArray2<'py, f32>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let arr = obs.as_array();
-        let rows: Vec<Vec<f32>> = arr.rows().into_iter().map(|r| r.to_vec()).collect();
-        let workers = &mut self.workers;
-        let chunk = rows.len().div_ceil(workers.len()).max(1);
-        let out: PyResult<Result<Vec<Vec<i64>>, PlannerError>> = guard(|| {
-            Ok(py.detach(|| {
-                pool::install(|| {
-                    workers
-                        .par_iter_mut()
-                        .zip(rows.par_chunks(chunk))
-                        .map(|(planner, rows)| {
-                            rows.iter()
-                                .map(|o| planner.decide(o).map(or_zero))
-                                .collect()
-                        })
-                        .collect()
-                })
-            }))
-        });
-        self.take_error()?;
-        let flat: Vec<i64> = out?.map_err(to_py)?.into_iter().flatten().collect();
-        Ok(PyArray1::from_vec(py, flat))
+        let actions = self.per_row(py, obs, |planner, o| planner.decide(o).map(or_zero))?;
+        Ok(PyArray1::from_vec(py, actions))
+    }
+
+    /// The actions for a batch of observations (B, obs_len), decided in parallel, with the
+    /// lookahead's estimated completion time (s) through each action: (B,) ints and (B,
+    /// actions) floats, inf for invalid actions, least for the chosen one. Other planners
+    /// raise ValueError.
+    fn decide_batch_with_costs<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<ActionsAndCosts<'py>> {
+        let kind = self.workers[0].kind();
+        if !matches!(kind, PlannerKind::Lookahead { .. }) {
+            return Err(to_py(PlannerError::NoCosts(kind)));
+        }
+        let (b, n) = (obs.as_array().nrows(), self.workers[0].n_actions());
+        let rows = self.per_row(py, obs, |planner, o| planner.decide_with_costs(o))?;
+        let (actions, costs): (Vec<i64>, Vec<Vec<f64>>) =
+            rows.into_iter().map(|(a, c)| (or_zero(a), c)).unzip();
+        let costs = Array2::from_shape_vec((b, n), costs.concat())
+            .expect("one cost per action in each row");
+        Ok((PyArray1::from_vec(py, actions), costs.into_pyarray(py)))
     }
 }
 

@@ -18,11 +18,16 @@ impl Planner {
     /// time spent plus an estimate of the time left (each unsorted object one pick at the
     /// root's cheapest pick duration). The first action of the cheapest node at the last
     /// level (or of a node that has finished) wins.
-    pub(super) fn lookahead(&mut self, depth: usize, beam: usize) -> Option<usize> {
+    ///
+    /// Also returns each action's cost (indexed as the action space, infinite for invalid
+    /// actions): the least cost of the search's leaves through it, where a node the beam
+    /// dropped is a leaf at its cost then, but never below the winner's, which has the least.
+    pub(super) fn lookahead(&mut self, depth: usize, beam: usize) -> (Option<usize>, Vec<f64>) {
+        let mut costs = vec![f64::INFINITY; self.task.n_actions()];
         let root = self.task.get_state();
         let root_actions = self.valid_actions(&[ActionKind::Pick, ActionKind::Push]);
         if root_actions.is_empty() {
-            return None;
+            return (None, costs);
         }
         let mut pick_time = f64::INFINITY;
         for &a in &root_actions {
@@ -59,9 +64,9 @@ impl Planner {
                             let total = cost + estimate(&self.task);
                             children.push((Some(first), self.task.get_state(), cost, total));
                         }
-                        Status::Success => consider(&mut best, cost, first),
+                        Status::Success => consider(&mut best, &mut costs, cost, first),
                         // Failures are never chosen while anything else is possible.
-                        _ => consider(&mut best, cost + FAILURE_COST, first),
+                        _ => consider(&mut best, &mut costs, cost + FAILURE_COST, first),
                     }
                 }
             }
@@ -69,6 +74,10 @@ impl Planner {
                 break;
             }
             children.sort_by(|a, b| a.3.total_cmp(&b.3).then(a.0.cmp(&b.0)));
+            for (first, _, _, total) in children.iter().skip(beam) {
+                let c = &mut costs[first.expect("children have a first action")];
+                *c = c.min(*total);
+            }
             children.truncate(beam);
             frontier = children.into_iter().map(|(f, s, c, _)| (f, s, c)).collect();
         }
@@ -78,20 +87,84 @@ impl Planner {
                 // An object no action can move any more (pushed against the base, say)
                 // dooms the episode, however cheap the way there.
                 let stranded = self.task.stranded_count() as f64 * STRANDED_COST;
-                consider(&mut best, spent + estimate(&self.task) + stranded, *first);
+                let cost = spent + estimate(&self.task) + stranded;
+                consider(&mut best, &mut costs, cost, *first);
             }
         }
         self.task.restore(root);
-        best.map(|(_, a)| a)
+        if let Some((least, _)) = best {
+            costs.iter_mut().for_each(|c| *c = c.max(least));
+        }
+        (best.map(|(_, a)| a), costs)
     }
 }
 
-fn consider(best: &mut Option<(f64, usize)>, cost: f64, action: usize) {
+/// Keeps the cheapest (cost, action) in `best`, ties to the lower action, and the cheapest
+/// cost per action in `costs`.
+fn consider(best: &mut Option<(f64, usize)>, costs: &mut [f64], cost: f64, action: usize) {
+    costs[action] = costs[action].min(cost);
     let better = match *best {
         None => true,
         Some((c, a)) => cost < c || (cost == c && action < a),
     };
     if better {
         *best = Some((cost, action));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::planner::mcts::tests::{model, table};
+    use crate::planner::{Planner, PlannerError, PlannerKind};
+
+    fn lookahead(depth: usize, beam: usize) -> PlannerKind {
+        PlannerKind::Lookahead { depth, beam }
+    }
+
+    #[test]
+    fn the_chosen_action_costs_least_and_invalid_ones_are_infinite() {
+        for n in [3, 6, 9] {
+            let m = model(n);
+            let mut planner = Planner::new(m.clone(), lookahead(2, 3), 0).unwrap();
+            for seed in 0..3 {
+                let (mut task, obs) = table(&m, seed);
+                let (chosen, costs) = planner.decide_with_costs(&obs).unwrap();
+                let chosen = chosen.unwrap();
+                assert_eq!(planner.decide(&obs).unwrap(), Some(chosen));
+                let masks = task.action_masks();
+                assert_eq!(costs.len(), masks.len());
+                for (a, (&c, &valid)) in costs.iter().zip(&masks).enumerate() {
+                    assert_eq!(valid, c.is_finite(), "n {n} seed {seed} action {a}: {c}");
+                    assert!(c >= costs[chosen], "n {n} seed {seed}: {a} below {chosen}");
+                }
+                // A pick's cost is at least its own duration: costs are times, not ranks.
+                assert!(costs[chosen] > 5.0, "{costs:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_node_the_beam_drops_costs_its_estimate_then() {
+        // One level deep, the kept nodes cost their estimate plus the stranded penalty and
+        // the dropped ones their estimate: equal when nothing is stranded, whatever the beam.
+        let m = model(5);
+        let mut narrow = Planner::new(m.clone(), lookahead(1, 1), 0).unwrap();
+        let mut wide = Planner::new(m.clone(), lookahead(1, 32), 0).unwrap();
+        for seed in 0..4 {
+            let (_, obs) = table(&m, seed);
+            let a = narrow.decide_with_costs(&obs).unwrap();
+            assert_eq!(a, wide.decide_with_costs(&obs).unwrap(), "seed {seed}");
+        }
+    }
+
+    #[test]
+    fn only_the_lookahead_has_costs() {
+        let m = model(3);
+        let (_, obs) = table(&m, 0);
+        let mut greedy = Planner::new(m, PlannerKind::Greedy, 0).unwrap();
+        assert_eq!(
+            greedy.decide_with_costs(&obs),
+            Err(PlannerError::NoCosts(PlannerKind::Greedy))
+        );
     }
 }

@@ -89,6 +89,9 @@ pub enum PlannerError {
         /// The value given.
         value: usize,
     },
+    /// Action costs were asked of a planner that has none (only the lookahead has).
+    #[error("only the lookahead planner has action costs, not {0:?}")]
+    NoCosts(PlannerKind),
     /// An MCTS constant is negative or not finite.
     #[error("mcts {name} = {value} is out of range: a finite number >= 0")]
     MctsConstant {
@@ -192,13 +195,18 @@ impl Planner {
         self.kind
     }
 
+    /// Actions of the space its decisions and costs index (2 N).
+    pub fn n_actions(&self) -> usize {
+        self.task.n_actions()
+    }
+
     /// Length of the state observations it decides on.
     pub fn obs_len(&self) -> usize {
         self.task.obs_len()
     }
 
-    /// The action for the table in `obs`, or `None` when no action is valid.
-    pub fn decide(&mut self, obs: &[f32]) -> Result<Option<usize>, PlannerError> {
+    /// Loads the table in `obs` into the planner's task; the seed of its random choices.
+    fn load(&mut self, obs: &[f32]) -> Result<u64, PlannerError> {
         let expected = self.task.obs_len();
         if obs.len() != expected {
             return Err(PlannerError::ObservationLength {
@@ -211,6 +219,28 @@ impl Planner {
         }
         let seed = obs_seed(self.seed, obs);
         self.task.load_observation(obs, seed);
+        Ok(seed)
+    }
+
+    /// [`Planner::decide`]'s action for the table in `obs`, with the lookahead's estimated
+    /// completion time (s) through each action, indexed as the action space and infinite
+    /// for invalid actions: the least cost of its search's leaves through that action, where
+    /// a node the beam dropped is a leaf at its estimate then, but never below the chosen
+    /// action's cost, which is the least. Only the lookahead has such costs.
+    pub fn decide_with_costs(
+        &mut self,
+        obs: &[f32],
+    ) -> Result<(Option<usize>, Vec<f64>), PlannerError> {
+        let PlannerKind::Lookahead { depth, beam } = self.kind else {
+            return Err(PlannerError::NoCosts(self.kind));
+        };
+        self.load(obs)?;
+        Ok(self.lookahead(depth, beam))
+    }
+
+    /// The action for the table in `obs`, or `None` when no action is valid.
+    pub fn decide(&mut self, obs: &[f32]) -> Result<Option<usize>, PlannerError> {
+        let seed = self.load(obs)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         Ok(match self.kind {
             PlannerKind::Greedy => {
@@ -227,7 +257,7 @@ impl Planner {
             }
             PlannerKind::PickPlace(PickOrder::Random) => self.random_valid(&mut rng, true),
             PlannerKind::Random => self.random_valid(&mut rng, false),
-            PlannerKind::Lookahead { depth, beam } => self.lookahead(depth, beam),
+            PlannerKind::Lookahead { depth, beam } => self.lookahead(depth, beam).0,
             PlannerKind::Mcts(params) => {
                 // Taken out for the search, which borrows the planner.
                 let mut evaluator = std::mem::replace(&mut self.evaluator, Box::new(Uniform));
