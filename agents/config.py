@@ -95,6 +95,10 @@ class Distill:
     learning_rate: float = 1e-3
     # Weight of the value regression (on the normalised discounted returns) in the loss.
     vf_coef: float = 0.5
+    # Soft targets (the lookahead only): above 0, the student fits softmax(-cost /
+    # temperature) over the valid actions, the teacher's estimated completion time through
+    # each (s), instead of the one action it chose. 0 fits the choice.
+    temperature: float = 0.0
 
 
 @dataclass
@@ -265,6 +269,15 @@ class TrainConfig:
         if not (math.isfinite(d.vf_coef) and d.vf_coef >= 0):
             raise TrainConfigError(
                 f"distill.vf_coef: must be a finite number >= 0, got {d.vf_coef}"
+            )
+        if not (math.isfinite(d.temperature) and d.temperature >= 0):
+            raise TrainConfigError(
+                f"distill.temperature: must be a finite number >= 0, got {d.temperature}"
+            )
+        if d.temperature and d.teacher != "lookahead":
+            raise TrainConfigError(
+                f"distill.temperature: soft targets need the teacher 'lookahead' (the one "
+                f"with action costs), not {d.teacher!r}"
             )
 
     def _check_hyperparameters(self) -> None:

@@ -11,9 +11,13 @@ policy, and the data comes from its training env, the Rust batch:
    teacher's action with probability ``beta_decay ** k`` (so the teacher alone at k = 0)
    and the student's deterministic masked action otherwise. Every visited state is labelled
    with the teacher's decision on the batch's observations (``Planner.decide_batch``, in
-   Rust, in parallel across the envs), whoever acted.
+   Rust, in parallel across the envs), whoever acted. With ``distill.temperature`` > 0
+   the lookahead also gives its estimated completion time through every action
+   (``LookaheadPolicy.predict_with_costs``).
 2. The aggregated data of all iterations so far trains the policy for ``distill.epochs``
-   passes: cross-entropy of the teacher's action under the masked logits, plus
+   passes: cross-entropy of the teacher's action under the masked logits (or, with a
+   temperature, of the soft targets softmax(-cost / temperature) over the valid actions,
+   which tell near-ties from real preferences), plus
    ``vf_coef`` times the squared error of the value head against the discounted return
    actually observed, in the reward normaliser's units (``VecNormalize``'s running return
    statistics, updated while collecting), so that PPO starts with a critic of the right
@@ -27,7 +31,8 @@ policy, and the data comes from its training env, the Rust batch:
 ``out`` also gets ``distill.json`` (per iteration: the student's agreement with the teacher
 on the new states before training on them, the losses, the collected episodes' mean
 completion time, the wall times) and ``dataset.npz`` (observations, masks, labels, raw
-rewards, ends of episodes and the iteration of every state). Deterministic per seed: torch
+rewards, ends of episodes, the iteration of every state and, with soft targets, the
+costs). Deterministic per seed: torch
 is seeded and runs ``torch_threads`` threads, the minibatches come from a seeded generator,
 and the batch and planners are deterministic at any thread count.
 """
@@ -50,7 +55,7 @@ from tqdm import tqdm
 
 from agents.config import SEED_STRIDE, TrainConfig
 from agents.train import CONFIG, MODEL, NORMALIZER, build, train
-from forearm_push.policies import PlannerPolicy, make_policy
+from forearm_push.policies import LookaheadPolicy, PlannerPolicy, make_policy
 
 DISTILLED = "distilled"
 LOG = "distill.json"
@@ -69,6 +74,8 @@ class Rollout:
     dones: NDArray[np.bool_]
     truncated: NDArray[np.bool_]
     episode_seconds: list[float]
+    # The teacher's estimated completion time through each action, for soft targets.
+    costs: NDArray[np.float64] | None = None
 
 
 def teacher_of(config: TrainConfig) -> PlannerPolicy:
@@ -86,12 +93,18 @@ def collect(
     env.seed(config.seed + SEED_STRIDE * (iteration + 1))
     obs = env.reset()
     steps = -(-config.distill.states // env.num_envs)
-    keys = ("obs", "masks", "labels", "rewards", "dones", "truncated")
+    soft = config.distill.temperature > 0
+    keys = ("obs", "masks", "labels", "rewards", "dones", "truncated") + ("costs",) * soft
     out: dict[str, list[Any]] = {k: [] for k in keys}
     seconds: list[float] = []
     for _ in tqdm(range(steps), desc=f"DAgger iteration {iteration}", disable=not progress):
         masks = get_action_masks(env)
-        labels, _ = teacher.predict(obs)
+        if soft:
+            assert isinstance(teacher, LookaheadPolicy)
+            labels, costs = teacher.predict_with_costs(obs)
+            out["costs"].append(costs)
+        else:
+            labels, _ = teacher.predict(obs)
         actions = labels
         if beta < 1:
             student, _ = model.predict(obs, deterministic=True, action_masks=masks)
@@ -148,16 +161,26 @@ def fit(
     masks = flat(r.masks for r in rollouts)
     labels = flat(r.labels for r in rollouts)
     returns, has_return = flat(targets), flat(known).float()
+    soft = None
+    if d.temperature:
+        soft = torch.as_tensor(soft_targets(flat(r.costs for r in rollouts).numpy(), d.temperature))
     policy.set_training_mode(True)
     for _ in range(d.epochs):
         sums = np.zeros(2)
         batches = 0
         order = torch.as_tensor(rng.permutation(len(obs)))
         for idx in order.split(d.batch_size):
-            values, log_prob, _ = policy.evaluate_actions(
-                obs[idx], labels[idx], action_masks=masks[idx]
-            )
-            policy_loss = -log_prob.mean()
+            if soft is None:
+                values, log_prob, _ = policy.evaluate_actions(
+                    obs[idx], labels[idx], action_masks=masks[idx]
+                )
+                policy_loss = -log_prob.mean()
+            else:
+                # Cross-entropy of the soft targets; masked actions have none, so their
+                # (very negative, finite) log-probabilities weigh nothing.
+                dist = policy.get_distribution(obs[idx], action_masks=masks[idx])
+                values = policy.predict_values(obs[idx])
+                policy_loss = -(soft[idx] * dist.distribution.logits).sum(-1).mean()
             weight = has_return[idx]
             value_loss = (weight * (values.flatten() - returns[idx]) ** 2).sum() / weight.sum(
             ).clamp(min=1)  # fmt: skip
@@ -169,6 +192,13 @@ def fit(
             batches += 1
     policy.set_training_mode(False)
     return {"policy_loss": sums[0] / batches, "value_loss": sums[1] / batches}
+
+
+def soft_targets(costs: NDArray[np.float64], temperature: float) -> NDArray[np.float32]:
+    """softmax(-cost / temperature) over each row's actions: the invalid ones (infinite
+    cost) get 0, the cheapest the most."""
+    weights = np.exp(-(costs - costs.min(axis=-1, keepdims=True)) / temperature)
+    return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
 
 
 def agreement(model: MaskablePPO, rollout: Rollout) -> float:
@@ -189,6 +219,7 @@ def save_dataset(path: Path, rollouts: list[Rollout]) -> None:
         ])  # fmt: skip
 
     names = ("obs", "masks", "labels", "rewards", "dones", "truncated")
+    names += ("costs",) * (rollouts[0].costs is not None)
     iteration = np.concatenate([np.full(r.labels.size, k) for k, r in enumerate(rollouts)])
     np.savez_compressed(path, iteration=iteration, **{n: flat(n) for n in names})
 

@@ -146,6 +146,8 @@ BAD = [
     ({"distill": {"beta_decay": 1.5}}, "distill.beta_decay"),
     ({"distill": {"learning_rate": 0.0}}, "distill.learning_rate"),
     ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
+    ({"distill": {"temperature": -0.5}}, "distill.temperature"),
+    ({"distill": {"temperature": 1.0, "teacher": "mcts"}}, "distill.temperature: .*'lookahead'"),
     ({"distill": {"epochs": "4"}}, "distill.epochs"),
     ({"distill": []}, "distill: must be a table"),
     (

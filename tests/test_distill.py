@@ -1,7 +1,7 @@
 """The distillation recipe (agents.distill): it runs end to end and its run evaluates; the
-labels are the teacher's decisions; it is deterministic; the value targets are the observed
-discounted returns; a bad [distill] key fails before anything trains (the keys' bounds are
-in tests/test_agents.py's BAD)."""
+labels are the teacher's decisions; soft targets follow the teacher's costs; it is
+deterministic; the value targets are the observed discounted returns; a bad [distill] key
+fails before anything trains (the keys' bounds are in tests/test_agents.py's BAD)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,22 @@ import numpy as np
 import pytest
 import torch
 from sb3_contrib import MaskablePPO
+from sb3_contrib.common.maskable.utils import get_action_masks
 
 from agents.config import TrainConfig, TrainConfigError
-from agents.distill import DATASET, DISTILLED, LOG, Rollout, distill, teacher_of, value_targets
+from agents.distill import (
+    DATASET,
+    DISTILLED,
+    LOG,
+    Rollout,
+    distill,
+    fit,
+    soft_targets,
+    teacher_of,
+    value_targets,
+)
 from agents.evaluate import AgentPolicy, evaluate
+from agents.train import build
 from forearm_push import experiment
 from forearm_push.sb3 import SortVecEnv
 
@@ -83,6 +95,75 @@ def test_the_labels_are_the_teachers_decisions(tmp_path: Path) -> None:
     for i in range(0, 192, 37):
         assert data["labels"][i] == teacher.predict(data["obs"][i])[0]
     assert data["masks"][np.arange(192), data["labels"]].all(), "the teacher's actions are valid"
+
+
+def test_soft_targets_are_the_teachers_costs_and_train_towards_them(tmp_path: Path) -> None:
+    config = tiny(tmp_path / "run", total_timesteps=0)
+    config.distill.temperature = 0.5
+    distill(config, progress=False)
+    data = np.load(Path(config.out) / DATASET)
+    teacher = teacher_of(config)
+    labels, costs = teacher.predict_with_costs(data["obs"])
+    np.testing.assert_array_equal(data["labels"], labels)
+    np.testing.assert_array_equal(data["costs"], costs)
+    np.testing.assert_array_equal(np.isfinite(costs), data["masks"])
+
+
+def rollout_with_ties(env: Any, steps: int, rng: np.random.Generator) -> Rollout:
+    """``steps`` states of ``env``'s envs under random valid actions, where the two
+    lowest valid actions of every state cost 10 s and the others 14 s; no value targets."""
+    obs, masks = [env.reset()], [get_action_masks(env)]
+    for _ in range(steps - 1):
+        actions = [rng.choice(np.flatnonzero(m)) for m in masks[-1]]
+        obs.append(env.step(np.array(actions))[0])
+        masks.append(get_action_masks(env))
+    o, m = np.stack(obs), np.stack(masks)
+    costs = np.where(m, 14.0, np.inf)
+    first_two = np.argsort(~m, axis=-1, kind="stable")[..., :2]
+    np.put_along_axis(costs, first_two, 10.0, axis=-1)
+    shape = m.shape[:2]
+    return Rollout(
+        obs=o, masks=m, labels=first_two[..., 0], rewards=np.zeros(shape),
+        dones=np.zeros(shape, bool), truncated=np.zeros(shape, bool), episode_seconds=[],
+        costs=costs,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("temperature", [0.0, 0.5])
+def test_soft_targets_train_the_student_to_split_between_ties(
+    temperature: float, tmp_path: Path
+) -> None:
+    config = tiny(tmp_path / "run")
+    config.distill.temperature = temperature
+    config.distill.epochs = 60
+    model, env = build(config)
+    rng = np.random.default_rng(0)
+    rollout = rollout_with_ties(env, 8, rng)
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=3e-3)
+    fit(model, optimizer, [rollout], env, config, rng)
+    obs = torch.as_tensor(rollout.obs.reshape(-1, rollout.obs.shape[-1]))
+    masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
+    with torch.no_grad():
+        probs = model.policy.get_distribution(obs, action_masks=masks).distribution.probs
+    first_two = np.argsort(~masks, axis=-1, kind="stable")[:, :2]
+    p = np.take_along_axis(probs.numpy(), first_two, axis=-1).mean(0)
+    if temperature:
+        # Each tied action gets about half: the soft targets' split.
+        assert np.all(np.abs(p - 0.5) < 0.15), p
+    else:
+        # The one-hot label is the lower of the two, and the student learns it alone.
+        assert p[0] > 0.8 and p[1] < 0.15, p
+
+
+def test_soft_targets_weigh_actions_by_cost() -> None:
+    costs = np.array([[10.0, 11.0, np.inf, 10.0], [5.0, np.inf, np.inf, 25.0]])
+    targets = soft_targets(costs, temperature=1.0)
+    np.testing.assert_allclose(targets.sum(1), 1, rtol=1e-6)
+    assert targets[0, 0] == targets[0, 3] > targets[0, 1] > targets[0, 2] == 0
+    np.testing.assert_allclose(targets[0, 1] / targets[0, 0], np.exp(-1), rtol=1e-6)
+    assert targets[1, 3] < 1e-8 and targets[1, 0] > 0.999
+    # Colder is closer to the one cheapest action.
+    assert soft_targets(costs, temperature=0.1)[0, 1] < targets[0, 1]
 
 
 def test_two_runs_of_the_recipe_give_identical_weights(tmp_path: Path) -> None:
