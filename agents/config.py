@@ -266,14 +266,9 @@ class TrainConfig:
             raise TrainConfigError(
                 f"distill.learning_rate: must be a finite number > 0, got {d.learning_rate}"
             )
-        if not (math.isfinite(d.vf_coef) and d.vf_coef >= 0):
-            raise TrainConfigError(
-                f"distill.vf_coef: must be a finite number >= 0, got {d.vf_coef}"
-            )
-        if not (math.isfinite(d.temperature) and d.temperature >= 0):
-            raise TrainConfigError(
-                f"distill.temperature: must be a finite number >= 0, got {d.temperature}"
-            )
+        for key, value in (("vf_coef", d.vf_coef), ("temperature", d.temperature)):
+            if not (math.isfinite(value) and value >= 0):
+                raise TrainConfigError(f"distill.{key}: must be a finite number >= 0, got {value}")
         if d.temperature and d.teacher != "lookahead":
             raise TrainConfigError(
                 f"distill.temperature: soft targets need the teacher 'lookahead' (the one "
