@@ -136,6 +136,12 @@ def test_the_lookaheads_costs_rank_its_choice_first_and_only_valid_actions() -> 
     np.testing.assert_array_equal(one_costs, costs[2])
     with pytest.raises(ValueError, match="only the lookahead planner has action costs"):
         Planner(GreedyPolicy().config, "greedy").decide_batch_with_costs(np.stack(obs))
+    bad = np.stack(obs)
+    bad[3, 5] = np.nan
+    with pytest.raises(ValueError, match="entry 5 is not finite"):
+        policy.predict_with_costs(bad)
+    empty = policy.predict_with_costs(np.zeros((0, bad.shape[1]), np.float32))
+    assert empty[0].shape == (0,) and empty[1].shape == (0, env.action_space.n)
 
 
 def test_planners_read_the_goal_relative_layout_alike() -> None:
