@@ -162,7 +162,7 @@ def fit(
     labels = flat(r.labels for r in rollouts)
     returns, has_return = flat(targets), flat(known).float()
     soft = None
-    if d.temperature:
+    if d.temperature > 0:
         soft = torch.as_tensor(soft_targets(flat(r.costs for r in rollouts).numpy(), d.temperature))
     policy.set_training_mode(True)
     for _ in range(d.epochs):
@@ -196,9 +196,13 @@ def fit(
 
 def soft_targets(costs: NDArray[np.float64], temperature: float) -> NDArray[np.float32]:
     """softmax(-cost / temperature) over each row's actions: the invalid ones (infinite
-    cost) get 0, the cheapest the most."""
-    weights = np.exp(-(costs - costs.min(axis=-1, keepdims=True)) / temperature)
-    return (weights / weights.sum(axis=-1, keepdims=True)).astype(np.float32)
+    cost) get 0, the cheapest the most; a row with no valid action gets 0 everywhere, so
+    it adds nothing to the loss."""
+    least = costs.min(axis=-1, keepdims=True)
+    weights = np.exp(-(costs - np.where(np.isfinite(least), least, 0.0)) / temperature)
+    total = weights.sum(axis=-1, keepdims=True)
+    out = np.divide(weights, total, out=np.zeros_like(weights), where=total > 0)
+    return out.astype(np.float32)
 
 
 def agreement(model: MaskablePPO, rollout: Rollout) -> float:

@@ -232,7 +232,8 @@ BEATS_GREEDY_AT = (6, 10)
 
 # distilled_v1 plays Sort-v1, against v1's planners (its train.json holds the env config).
 # There few pushes pay at n = 3: on these scenes greedy is 0.3 % faster than pick&place and
-# the agent 1.7 % slower (29.35 s against 28.85 s), so its 10 % floor is asserted from n = 6.
+# the agent 1.7 % slower (29.35 s against 28.85 s), so its 10 % floor is asserted from n = 6,
+# and below that only that it is within 5 % of pick&place.
 FLOOR_FROM = {"distilled_v1": 6}
 
 
@@ -258,6 +259,7 @@ def test_a_shipped_agent_loads_takes_only_valid_actions_and_beats_greedy(name: s
     assert all(r["success_rate"] == 1.0 and r["invalid_mean"] == 0 for r in mine)
     floor_from = FLOOR_FROM.get(name, 3)
     assert all(r["reduction_vs_pick_place"] > 0.1 for r in mine if r["n"] >= floor_from), mine
+    assert all(r["reduction_vs_pick_place"] > -0.05 for r in mine), mine
     assert all(r["time_mean"] < greedy[r["n"]] for r in mine if r["n"] in BEATS_GREEDY_AT), (
         mine,
         greedy,

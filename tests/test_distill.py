@@ -97,7 +97,7 @@ def test_the_labels_are_the_teachers_decisions(tmp_path: Path) -> None:
     assert data["masks"][np.arange(192), data["labels"]].all(), "the teacher's actions are valid"
 
 
-def test_soft_targets_are_the_teachers_costs_and_train_towards_them(tmp_path: Path) -> None:
+def test_soft_targets_are_the_teachers_costs(tmp_path: Path) -> None:
     config = tiny(tmp_path / "run", total_timesteps=0)
     config.distill.temperature = 0.5
     distill(config, progress=False)
@@ -111,7 +111,8 @@ def test_soft_targets_are_the_teachers_costs_and_train_towards_them(tmp_path: Pa
 
 def rollout_with_ties(env: Any, steps: int, rng: np.random.Generator) -> Rollout:
     """``steps`` states of ``env``'s envs under random valid actions, where the two
-    lowest valid actions of every state cost 10 s and the others 14 s; no value targets."""
+    lowest valid actions of every state cost 10 s and the other valid ones 14 s (a state
+    with one valid action: that one 10 s); no value targets."""
     obs, masks = [env.reset()], [get_action_masks(env)]
     for _ in range(steps - 1):
         actions = [rng.choice(np.flatnonzero(m)) for m in masks[-1]]
@@ -121,6 +122,7 @@ def rollout_with_ties(env: Any, steps: int, rng: np.random.Generator) -> Rollout
     costs = np.where(m, 14.0, np.inf)
     first_two = np.argsort(~m, axis=-1, kind="stable")[..., :2]
     np.put_along_axis(costs, first_two, 10.0, axis=-1)
+    costs[~m] = np.inf
     shape = m.shape[:2]
     return Rollout(
         obs=o, masks=m, labels=first_two[..., 0], rewards=np.zeros(shape),
@@ -145,8 +147,10 @@ def test_soft_targets_train_the_student_to_split_between_ties(
     masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
     with torch.no_grad():
         probs = model.policy.get_distribution(obs, action_masks=masks).distribution.probs
-    first_two = np.argsort(~masks, axis=-1, kind="stable")[:, :2]
-    p = np.take_along_axis(probs.numpy(), first_two, axis=-1).mean(0)
+    two = masks.sum(-1) >= 2
+    assert two.sum() >= 16, "enough states with a tie"
+    first_two = np.argsort(~masks[two], axis=-1, kind="stable")[:, :2]
+    p = np.take_along_axis(probs.numpy()[two], first_two, axis=-1).mean(0)
     if temperature:
         # Each tied action gets about half: the soft targets' split.
         assert np.all(np.abs(p - 0.5) < 0.15), p
@@ -162,6 +166,8 @@ def test_soft_targets_weigh_actions_by_cost() -> None:
     assert targets[0, 0] == targets[0, 3] > targets[0, 1] > targets[0, 2] == 0
     np.testing.assert_allclose(targets[0, 1] / targets[0, 0], np.exp(-1), rtol=1e-6)
     assert targets[1, 3] < 1e-8 and targets[1, 0] > 0.999
+    # A row with no valid action weighs nothing (no NaN).
+    np.testing.assert_array_equal(soft_targets(np.full((1, 3), np.inf), 1.0), 0)
     # Colder is closer to the one cheapest action.
     assert soft_targets(costs, temperature=0.1)[0, 1] < targets[0, 1]
 

@@ -131,6 +131,8 @@ def test_the_lookaheads_costs_rank_its_choice_first_and_only_valid_actions() -> 
     assert costs.shape == (6, env.action_space.n)
     np.testing.assert_array_equal(np.isfinite(costs), np.stack(masks))
     np.testing.assert_array_equal(costs[np.arange(6), actions], costs.min(axis=1))
+    dearer = np.isfinite(costs) & (costs > costs.min(axis=1, keepdims=True))
+    assert dearer.any(axis=1).all(), "each table has an action that costs more"
     one, one_costs = policy.predict_with_costs(obs[2])
     assert one == actions[2]
     np.testing.assert_array_equal(one_costs, costs[2])

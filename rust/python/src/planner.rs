@@ -9,8 +9,7 @@ use forearm_push_core::planner::{
 };
 use forearm_push_core::pool;
 use forearm_push_core::task::Task;
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -269,6 +268,7 @@ impl PyPlanner {
         py: Python<'py>,
         obs: PyReadonlyArray2<'py, f32>,
     ) -> PyResult<ActionsAndCosts<'py>> {
+        // Checked here too, so that an empty batch of another planner raises as well.
         let kind = self.workers[0].kind();
         if !matches!(kind, PlannerKind::Lookahead { .. }) {
             return Err(to_py(PlannerError::NoCosts(kind)));
@@ -277,9 +277,8 @@ impl PyPlanner {
         let rows = self.per_row(py, obs, |planner, o| planner.decide_with_costs(o))?;
         let (actions, costs): (Vec<i64>, Vec<Vec<f64>>) =
             rows.into_iter().map(|(a, c)| (or_zero(a), c)).unzip();
-        let costs = Array2::from_shape_vec((b, n), costs.concat())
-            .expect("one cost per action in each row");
-        Ok((PyArray1::from_vec(py, actions), costs.into_pyarray(py)))
+        let costs = PyArray1::from_vec(py, costs.concat()).reshape([b, n])?;
+        Ok((PyArray1::from_vec(py, actions), costs))
     }
 }
 

@@ -62,7 +62,7 @@ impl Planner {
                     match r.status {
                         Status::Running => {
                             let total = cost + estimate(&self.task);
-                            children.push((Some(first), self.task.get_state(), cost, total));
+                            children.push((first, self.task.get_state(), cost, total));
                         }
                         Status::Success => consider(&mut best, &mut costs, cost, first),
                         // Failures are never chosen while anything else is possible.
@@ -74,12 +74,14 @@ impl Planner {
                 break;
             }
             children.sort_by(|a, b| a.3.total_cmp(&b.3).then(a.0.cmp(&b.0)));
-            for (first, _, _, total) in children.iter().skip(beam) {
-                let c = &mut costs[first.expect("children have a first action")];
-                *c = c.min(*total);
+            for &(first, _, _, total) in children.iter().skip(beam) {
+                costs[first] = costs[first].min(total);
             }
             children.truncate(beam);
-            frontier = children.into_iter().map(|(f, s, c, _)| (f, s, c)).collect();
+            frontier = children
+                .into_iter()
+                .map(|(f, s, c, _)| (Some(f), s, c))
+                .collect();
         }
         for (first, state, spent) in &frontier {
             if let Some(first) = first {
@@ -139,6 +141,11 @@ mod tests {
                 }
                 // A pick's cost is at least its own duration: costs are times, not ranks.
                 assert!(costs[chosen] > 5.0, "{costs:?}");
+                let dearer = costs.iter().any(|&c| c.is_finite() && c > costs[chosen]);
+                assert!(
+                    dearer,
+                    "n {n} seed {seed}: every valid action ties: {costs:?}"
+                );
             }
         }
     }
