@@ -60,6 +60,8 @@ from forearm_push.policies import LookaheadPolicy, PlannerPolicy, make_policy
 DISTILLED = "distilled"
 LOG = "distill.json"
 DATASET = "dataset.npz"
+#: The per-state arrays of a Rollout, as collected and as saved (``costs`` too with soft targets).
+FIELDS = ("obs", "masks", "labels", "rewards", "dones", "truncated")
 
 
 @dataclass
@@ -94,7 +96,7 @@ def collect(
     obs = env.reset()
     steps = -(-config.distill.states // env.num_envs)
     soft = config.distill.temperature > 0
-    keys = ("obs", "masks", "labels", "rewards", "dones", "truncated") + ("costs",) * soft
+    keys = FIELDS + ("costs",) * soft
     out: dict[str, list[Any]] = {k: [] for k in keys}
     seconds: list[float] = []
     for _ in tqdm(range(steps), desc=f"DAgger iteration {iteration}", disable=not progress):
@@ -222,8 +224,7 @@ def save_dataset(path: Path, rollouts: list[Rollout]) -> None:
             (a := getattr(r, name)).reshape(-1, *a.shape[2:]) for r in rollouts
         ])  # fmt: skip
 
-    names = ("obs", "masks", "labels", "rewards", "dones", "truncated")
-    names += ("costs",) * (rollouts[0].costs is not None)
+    names = FIELDS + ("costs",) * (rollouts[0].costs is not None)
     iteration = np.concatenate([np.full(r.labels.size, k) for k, r in enumerate(rollouts)])
     np.savez_compressed(path, iteration=iteration, **{n: flat(n) for n in names})
 
