@@ -143,7 +143,7 @@ impl Footprint {
     }
 
     /// [`Footprint::signed_distance`] if it is at most `limit` (m), `None` if it is more
-    /// than `limit` by over [`BOUND_SLACK`] (in between, either): a caller comparing the
+    /// than `limit` by over 1e-9 m (in between, either): a caller comparing the
     /// distance with `limit` decides as on the distance itself, without measuring the slices
     /// whose boxes are beyond `limit`.
     pub fn signed_distance_within(&self, p: [f64; 2], limit: f64) -> Option<f64> {

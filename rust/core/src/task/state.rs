@@ -59,7 +59,7 @@ const MAGIC: &[u8; 4] = b"FPTS";
 pub const SNAPSHOT_FORMAT: u32 = 1;
 
 impl TaskState {
-    /// The snapshot as bytes: a header (magic, [`SNAPSHOT_FORMAT`]), then the state in
+    /// The snapshot as bytes: a header (magic, the format version), then the state in
     /// postcard's encoding (floats bit-exact). The plan cache is left out.
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut out = MAGIC.to_vec();
