@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -119,3 +120,47 @@ def test_evaluate_runs_a_policy_on_the_experiment_scenes() -> None:
     assert describe("greedy", episodes) == (
         f"greedy: {mean:.1f} s mean completion time over 4 scenes, 100% sorted, 0 invalid actions"
     )
+
+
+@pytest.mark.parametrize(
+    "folder, settings_file",
+    [
+        ("docs/experiment", "results.json"),
+        ("docs/experiment/v1", "results.json"),
+        ("docs/validate/v0", "summary.json"),
+        ("docs/validate/v1", "summary.json"),
+    ],
+)
+def test_the_shipped_results_are_what_the_code_gives(
+    folder: str, settings_file: str, tmp_path: Path
+) -> None:
+    # The first two scenes of every count, rerun with the shipped run's settings, give its
+    # episodes bit for bit (the validation's under both executions, with their endings):
+    # a change that moves the results must regenerate them.
+    from forearm_push import validate
+
+    root = Path(__file__).resolve().parents[1]
+    shipped = json.loads((root / folder / settings_file).read_text())["settings"]
+    known = {f.name for f in dataclasses.fields(Settings)}
+    shipped = {k: v for k, v in shipped.items() if k in known}
+    config = shipped["config"] and str(root / shipped["config"])
+    settings = Settings(**{**shipped, "scenes": 2, "config": config, "out": str(tmp_path)})
+    if settings_file == "summary.json":
+        runs = validate.run(settings, progress=False)
+        ended = [(r.execution, r.episode, r.termination) for r in runs]
+    else:
+        ended = [("", e, "") for e in run(settings, progress=False)]
+    got = {(x, e.method, e.n, e.scene): (e, end) for x, e, end in ended}
+    with open(root / folder / "episodes.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["scene"]) < 2]
+    counts = settings.n_max - settings.n_min + 1
+    executions = len({x for x, _, _ in ended})
+    assert len(got) == len(rows) == len(settings.methods) * counts * 2 * executions
+    for r in rows:
+        key = (r.get("execution", ""), r["method"], int(r["n"]), int(r["scene"]))
+        e, termination = got[key]
+        saved = (float(r["start_heuristic"]), float(r["time"]), r["success"] == "True",
+                 int(r["picks"]), int(r["pushes"]), int(r["invalid"]), int(r["steps"]),
+                 r.get("termination", ""))  # fmt: skip
+        assert (e.start_heuristic, e.time, e.success, e.picks, e.pushes, e.invalid, e.steps,
+                termination) == saved, key  # fmt: skip
