@@ -127,6 +127,7 @@ def test_evaluate_runs_a_policy_on_the_experiment_scenes() -> None:
     [
         ("docs/experiment", "results.json"),
         ("docs/experiment/v1", "results.json"),
+        ("docs/experiment/mcts", "results.json"),
         ("docs/validate/v0", "summary.json"),
         ("docs/validate/v1", "summary.json"),
     ],
