@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs forearm_push with its test tools from this checkout, then runs every check:
-# rustfmt, clippy, the Rust tests, ruff, and pytest (gymnasium 1.4, the high end of the
+# rustfmt, clippy, rustdoc, the Rust tests, ruff, and pytest (gymnasium 1.4, the high end of the
 # supported range). Then the whole pytest suite again in a second venv with the [rllib]
 # extra: ray 2.60 pins gymnasium 1.2.2, the low end, and the Ray cluster tests run there.
 set -euo pipefail
@@ -9,6 +9,8 @@ python3 -m pip install --quiet --upgrade pip
 python3 -m pip install --quiet ".[test]"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings
+# The core's docs: a link to a private or missing item fails.
+RUSTDOCFLAGS="-D warnings" cargo doc -p forearm-push-core --no-deps --quiet
 cargo test --release -p forearm-push-core
 ruff check python tests agents docs/examples
 ruff format --check python tests agents docs/examples
