@@ -58,9 +58,11 @@ fn steps(c: &mut Criterion) {
                 black_box(t.step(push).unwrap())
             })
         });
+        // A table's masks from scratch, the arm timings of earlier iterations forgotten.
         group.bench_with_input(BenchmarkId::new("masks", n), &n, |b, _| {
             b.iter(|| {
                 t.set_state(state.clone()).unwrap();
+                t.clear_timing_memo();
                 black_box(t.action_masks())
             })
         });
@@ -68,6 +70,7 @@ fn steps(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("masks_unchecked", n), &n, |b, _| {
             b.iter(|| {
                 unchecked.set_state(state.clone()).unwrap();
+                unchecked.clear_timing_memo();
                 black_box(unchecked.action_masks())
             })
         });

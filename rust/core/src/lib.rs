@@ -16,3 +16,4 @@ pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod task;
+pub mod timing_memo;

@@ -1,5 +1,6 @@
 //! Plans are pure functions of the state: observing a task (masks, predictions, snapshots)
-//! never changes its future, single or batched.
+//! never changes its future, single or batched, and neither does what a task remembers of
+//! earlier tables.
 
 use forearm_push_core::batch::{Autoreset, Batch};
 use forearm_push_core::config::Config;
@@ -137,4 +138,56 @@ fn batch_masks_never_change_a_rollout() {
     let plain = batch_rollout(1, None);
     assert_eq!(plain, batch_rollout(2, Some(1)));
     assert_eq!(plain, batch_rollout(1, Some(2)));
+}
+
+/// Masks and steps of random valid actions, Sort-v0 or Sort-v1 at n = 6, with the arm
+/// timings of earlier tables remembered or forgotten before every call.
+fn valid_rollout(v1: bool, seed: u64, forget: bool) -> Vec<u64> {
+    let mut config = if v1 {
+        Config::from_toml_str(include_str!("../../../configs/v1.toml")).unwrap()
+    } else {
+        Config::default()
+    };
+    config.scene.n_objects = [6, 6];
+    let timing = Timing::new(Ur5::embedded(), config.timing.clone()).unwrap();
+    let mut task = Task::new(Arc::new(Model { config, timing }));
+    task.reset(Some(seed)).unwrap();
+    let mut actions = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for _ in 0..12 {
+        if forget {
+            task.clear_timing_memo();
+        }
+        let masks = task.action_masks();
+        out.extend(masks.iter().map(|&m| u64::from(m)));
+        let valid: Vec<usize> = (0..masks.len()).filter(|&i| masks[i]).collect();
+        if valid.is_empty() {
+            break;
+        }
+        if forget {
+            task.clear_timing_memo();
+        }
+        let r = task
+            .step(valid[actions.random_range(0..valid.len())] as i64)
+            .unwrap();
+        let ended = r.status != forearm_push_core::task::Status::Running || r.truncated;
+        record(&mut out, &task, r.reward, ended);
+        if ended {
+            break;
+        }
+    }
+    out
+}
+
+#[test]
+fn remembered_arm_timings_never_change_masks_or_steps() {
+    for v1 in [false, true] {
+        for seed in 0..2 {
+            assert_eq!(
+                valid_rollout(v1, seed, false),
+                valid_rollout(v1, seed, true),
+                "v1 {v1}, seed {seed}"
+            );
+        }
+    }
 }

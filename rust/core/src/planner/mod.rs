@@ -179,9 +179,11 @@ impl Planner {
         self.task.set_push_memo(on);
     }
 
-    /// Forgets every remembered push outcome: the next decision costs what a first one does.
+    /// Forgets every remembered push outcome and arm timing: the next decision costs what a
+    /// first one does.
     pub fn clear_memo(&mut self) {
         self.task.clear_push_memo();
+        self.task.clear_timing_memo();
     }
 
     /// Pushes answered from the memo and pushes simulated since it was last emptied; `None`

@@ -45,6 +45,17 @@ pub struct ActionTiming {
     pub segments: Vec<Segment>,
 }
 
+/// The grasp side of a pick on its nearest branches ([`Timing::grasp`]): the move above the
+/// object and the descent, and whether those with the gripper's close and the lift clear the
+/// collision margin.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grasp {
+    p: [f64; 2],
+    to: Segment,
+    down: Segment,
+    checked: Result<(), Infeasible>,
+}
+
 impl ActionTiming {
     /// The whole action's duration (s).
     pub fn total(&self) -> f64 {
@@ -430,19 +441,36 @@ impl Timing {
     /// collides ([`Timing::check`]), the other branches above the object and above the
     /// place point are tried, nearest first, and the first collision-free one is taken. If
     /// none is, the collision reported lies in the first [`GRASP_SEGMENTS`] segments only
-    /// when no branch above the object is free.
+    /// when no branch above the object is free. The same as [`Timing::place`] after
+    /// [`Timing::grasp`].
     pub fn pick(&self, p: [f64; 2], q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
-        let c = &self.cfg;
-        let z_above = c.grasp_height + c.approach_height;
-        let grasp = down_pose(p[0], p[1], z_above, libm::atan2(p[1], p[0]));
-        let place = down_pose(q[0], q[1], z_above, libm::atan2(q[1], q[0]));
+        self.place(&self.grasp(p)?, q)
+    }
+
+    /// The grasp side of a pick of the object at `p` on its nearest branches, checked: what
+    /// every place point's [`Timing::place`] shares, so a caller trying several place
+    /// points, or the same object again, computes it once.
+    pub fn grasp(&self, p: [f64; 2]) -> Result<Grasp, Infeasible> {
         let [to, down] = self.approach(
             &self.home,
             Motion::ToApproach,
-            grasp,
+            self.grasp_pose(p),
             Waypoint::Approach,
             Waypoint::Contact,
         )?;
+        let [close, lift] = self.hold_and_lift(&down, Motion::Close, self.cfg.gripper_close);
+        let checked = self.check_segments(&[to.clone(), down.clone(), close, lift], 0);
+        Ok(Grasp {
+            p,
+            to,
+            down,
+            checked,
+        })
+    }
+
+    /// [`Timing::pick`] of the grasped object, placed at `q`.
+    pub fn place(&self, grasp: &Grasp, q: [f64; 2]) -> Result<ActionTiming, Infeasible> {
+        let place = self.grasp_pose(q);
         let place_part = |from: &Joints| {
             self.approach(
                 from,
@@ -452,23 +480,29 @@ impl Timing {
                 Waypoint::Place,
             )
         };
-        let g0 = to.end();
+        let g0 = grasp.to.end();
         let [transfer, down2] = place_part(&g0)?;
-        let first = self.pick_timing(to, down, transfer, down2);
-        let Err(collision) = self.check(&first) else {
+        let first = self.pick_timing(grasp.to.clone(), grasp.down.clone(), transfer, down2);
+        // The check of the whole trajectory, in segment order: the grasp side's, then the rest.
+        let checked = grasp
+            .checked
+            .clone()
+            .and_then(|()| self.check_segments(&first.segments[GRASP_SEGMENTS..], GRASP_SEGMENTS));
+        let Err(collision) = checked else {
             return Ok(first);
         };
         // The grasp side's segments (to, down, close, lift) depend on the grasp branch
         // only; the rest on both. The first grasp branch again, with the other place
         // branches, then the other grasp branches.
-        let others = self.branches(&grasp, &self.home);
+        let grasp_pose = self.grasp_pose(grasp.p);
+        let others = self.branches(&grasp_pose, &self.home);
         let mut place_side = None;
         for g in std::iter::once(g0).chain(others.into_iter().filter(|g| *g != g0)) {
             if !self.free(&g) {
                 continue;
             }
             let to = self.joint_move(Motion::ToApproach, &self.home, &g);
-            let Ok(down) = self.descend(g, grasp, Waypoint::Contact) else {
+            let Ok(down) = self.descend(g, grasp_pose, Waypoint::Contact) else {
                 continue;
             };
             if self.check_segments(&[to.clone(), down.clone()], 0).is_err() {
@@ -499,6 +533,29 @@ impl Timing {
         Err(place_side.unwrap_or(collision))
     }
 
+    /// The tool pose above a point of the table from which a pick descends to grasp or
+    /// place, its approach turned toward the base.
+    fn grasp_pose(&self, p: [f64; 2]) -> Isometry3<f64> {
+        let c = &self.cfg;
+        down_pose(
+            p[0],
+            p[1],
+            c.grasp_height + c.approach_height,
+            libm::atan2(p[1], p[0]),
+        )
+    }
+
+    /// A descent's hold at its bottom (the gripper closing or opening) and the lift that
+    /// retraces it.
+    fn hold_and_lift(&self, down: &Segment, motion: Motion, duration: f64) -> [Segment; 2] {
+        let hold = Segment {
+            motion,
+            duration,
+            path: Path::Hold(down.end()),
+        };
+        [hold, retrace(down)]
+    }
+
     /// The pick&place from its four chosen segments: the gripper holds, the lifts retracing
     /// the descents and the move home added.
     fn pick_timing(
@@ -509,16 +566,8 @@ impl Timing {
         down2: Segment,
     ) -> ActionTiming {
         let c = &self.cfg;
-        let hold = |motion, duration, q| Segment {
-            motion,
-            duration,
-            path: Path::Hold(q),
-        };
-        let (close, open) = (
-            hold(Motion::Close, c.gripper_close, down.end()),
-            hold(Motion::Open, c.gripper_open, down2.end()),
-        );
-        let (lift, lift2) = (retrace(&down), retrace(&down2));
+        let [close, lift] = self.hold_and_lift(&down, Motion::Close, c.gripper_close);
+        let [open, lift2] = self.hold_and_lift(&down2, Motion::Open, c.gripper_open);
         let home = self.joint_move(Motion::ToHome, &down2.start(), &self.home);
         ActionTiming {
             segments: vec![to, down, close, lift, transfer, down2, open, lift2, home],

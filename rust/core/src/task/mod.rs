@@ -25,9 +25,11 @@ use crate::push_memo::PushMemo;
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
 use crate::scene::{dist, on_table, Scene, SceneError};
+use crate::timing_memo::TimingMemo;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use std::cell::RefCell;
 use std::sync::Arc;
 
 /// The two kinds of high-level action.
@@ -175,6 +177,9 @@ pub struct Task {
     /// Remembered push outcomes, if on ([`Task::set_push_memo`]); not part of the state,
     /// since every entry holds for any state it matches.
     memo: Option<PushMemo>,
+    /// Remembered arm timings: like `memo`, not part of the state. In a cell because plans
+    /// are made through a shared borrow of the task.
+    timings: RefCell<TimingMemo>,
 }
 
 /// Sum of each object's distance to its goal centre (m): the paper's heuristic.
@@ -185,6 +190,10 @@ pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
         .map(|(i, &p)| dist(p, scene.goal_of(i)))
         .sum()
 }
+
+/// Entries per object slot in each generation of the timing memo: a table's pick and push of
+/// each object, and room for the branches the arm's push plans retry.
+const TIMING_MEMO_PER_SLOT: usize = 4;
 
 /// Sampled tables tried before reset gives up on a config where no action is ever valid.
 const RESET_ATTEMPTS: usize = 100;
@@ -205,6 +214,7 @@ impl Task {
 
     fn with_engine(model: Arc<Model>, spatial: bool) -> Task {
         let planar = Planar::new(&model.config, model.timing.robot());
+        let slots = model.config.scene.max_objects;
         let spatial = spatial.then(|| Box::new(Spatial::new(&model.config, model.timing.robot())));
         let state = TaskState {
             scene: Scene {
@@ -215,7 +225,7 @@ impl Task {
             stream: ChaCha8Rng::seed_from_u64(0),
             episode_seed: 0,
             last: Overlay::None,
-            slots: model.config.scene.max_objects,
+            slots,
             steps: 0,
             moves: 0,
             elapsed: 0.0,
@@ -230,6 +240,7 @@ impl Task {
             test_panic: false,
             spares: PlanarPool::default(),
             memo: None,
+            timings: RefCell::new(TimingMemo::new(TIMING_MEMO_PER_SLOT * slots)),
         }
     }
 
@@ -245,6 +256,13 @@ impl Task {
         if let Some(memo) = &mut self.memo {
             *memo = PushMemo::new();
         }
+    }
+
+    /// Forgets every remembered arm timing ([`crate::timing_memo`]), which is always on:
+    /// timings come out bit-identical either way, so this only makes the next masks cost
+    /// what a first table's do.
+    pub fn clear_timing_memo(&mut self) {
+        self.timings.get_mut().clear();
     }
 
     /// Pushes answered from the memo and pushes simulated since it was turned on or

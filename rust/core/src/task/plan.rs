@@ -176,8 +176,16 @@ impl Task {
                 && dist(q, [0.0, 0.0]) >= cfg.robot.base_radius + r
                 && on_table(&cfg.scene, q)
         };
+        let timing = &self.model.timing;
+        let grasp = self.timings.borrow_mut().grasp(timing, s.positions[i]);
         let mut unreachable = None;
-        let mut try_place = |q: [f64; 2]| match self.model.timing.pick(s.positions[i], q) {
+        let pick = |q| {
+            grasp
+                .as_ref()
+                .map_err(Clone::clone)
+                .and_then(|g| timing.place(g, q))
+        };
+        let mut try_place = |q: [f64; 2]| match pick(q) {
             Ok(timing) => Some(Ok(Plan::Pick { place: q, timing })),
             // The arm collides grasping the object: no place point can help.
             Err(
@@ -245,7 +253,11 @@ impl Task {
                 )
                 .map_err(no_sweep)?;
                 self.check_reach(i, &sweep, 0.5 * cfg.push.pusher_width, None)?;
-                let timing = timing.push(sweep.start, sweep.end).map_err(infeasible)?;
+                let timing = self
+                    .timings
+                    .borrow_mut()
+                    .push(timing, sweep.start, sweep.end)
+                    .map_err(infeasible)?;
                 Ok(Plan::Push { sweep, timing })
             }
             // The footprint a plan clears and stops by must be the one the arm executes:
@@ -262,8 +274,10 @@ impl Task {
                         .bounds(plan.sweep.start, plan.sweep.dir)
                         .expect("a planned footprint is not empty");
                     self.check_reach(i, &plan.sweep, u1, Some((v0, v1)))?;
-                    let timed = timing
-                        .push(plan.sweep.start, plan.sweep.end)
+                    let timed = self
+                        .timings
+                        .borrow_mut()
+                        .push(timing, plan.sweep.start, plan.sweep.end)
                         .map_err(infeasible)?;
                     let executed = timed.sweep().expect("a push has a sweep").config_at(0.0);
                     if same_configuration(&executed, &plan.config, SAME_BRANCH) {
