@@ -62,7 +62,7 @@ fn steps(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("masks", n), &n, |b, _| {
             b.iter(|| {
                 t.set_state(state.clone()).unwrap();
-                t.clear_timing_memo();
+                t.clear_arm_memo();
                 black_box(t.action_masks())
             })
         });
@@ -70,7 +70,7 @@ fn steps(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("masks_unchecked", n), &n, |b, _| {
             b.iter(|| {
                 unchecked.set_state(state.clone()).unwrap();
-                unchecked.clear_timing_memo();
+                unchecked.clear_arm_memo();
                 black_box(unchecked.action_masks())
             })
         });

@@ -252,6 +252,60 @@ pub struct ArmPlan {
     pub start: Footprint,
 }
 
+/// What a candidate start of [`plan_arm_push`] first met: the base disk, or the object at
+/// that index and position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Blocker {
+    /// The base disk.
+    Base,
+    /// An object, by index, at its position then.
+    Object(usize, [f64; 2]),
+}
+
+/// What a plan of [`plan_arm_push`] read of the table besides the pushed object and its
+/// goal: the obstacle that ruled out each candidate start it passed over, and the clearance
+/// copy of the start it took (if any). Everything else it computes is a function of the
+/// object's position, the goal and the reference configuration alone.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ArmPlanReads {
+    blockers: Vec<Blocker>,
+    taken: Option<Footprint>,
+}
+
+impl ArmPlanReads {
+    /// Whether [`plan_arm_push`] on `positions`, of the same object at the same position,
+    /// toward the same goal from the same reference, gives the same result as the plan that
+    /// read this: every start it passed over still blocked by the same obstacle, and the
+    /// start it took still clear.
+    pub fn hold_for(&self, positions: &[[f64; 2]], config: &Config) -> bool {
+        let unmoved = |j: usize, o: [f64; 2]| {
+            positions
+                .get(j)
+                .is_some_and(|p| p.map(f64::to_bits) == o.map(f64::to_bits))
+        };
+        self.blockers.iter().all(|b| match *b {
+            Blocker::Base => true,
+            Blocker::Object(j, o) => unmoved(j, o),
+        }) && self
+            .taken
+            .as_ref()
+            .is_none_or(|copy| first_blocker(copy, positions, config).is_none())
+    }
+}
+
+/// The first obstacle, the base disk then the objects in order, that the clearance copy
+/// `copy` of a candidate start does not clear by the object radius (the base radius for the
+/// base); `None` if it clears them all.
+fn first_blocker(copy: &Footprint, positions: &[[f64; 2]], config: &Config) -> Option<Blocker> {
+    let (object_radius, base_radius) = (config.scene.object_radius, config.robot.base_radius);
+    let clear = |o: [f64; 2], gap: f64| copy.signed_distance_within(o, gap).is_none_or(|d| d > gap);
+    if !clear([0.0, 0.0], base_radius) {
+        return Some(Blocker::Base);
+    }
+    let j = positions.iter().position(|&o| !clear(o, object_radius))?;
+    Some(Blocker::Object(j, positions[j]))
+}
+
 /// Plans the push of object `index` toward `goal` with the arm's footprint as the pusher
 /// (`push.model = "arm"`) of the arm timed by `timing`, in the band
 /// `[0, scene.object_height]`, by the rules of [`crate::push`] with the footprint in place
@@ -271,8 +325,25 @@ pub fn plan_arm_push(
     timing: &Timing,
     reference: &Joints,
 ) -> Result<ArmPlan, PushInfeasible> {
+    let mut reads = ArmPlanReads::default();
+    plan_arm_push_reading(
+        positions, index, goal, config, timing, reference, &mut reads,
+    )
+}
+
+/// [`plan_arm_push`], and what it read of the table, in `reads` (emptied first).
+pub fn plan_arm_push_reading(
+    positions: &[[f64; 2]],
+    index: usize,
+    goal: [f64; 2],
+    config: &Config,
+    timing: &Timing,
+    reference: &Joints,
+    reads: &mut ArmPlanReads,
+) -> Result<ArmPlan, PushInfeasible> {
+    *reads = ArmPlanReads::default();
     let push = &config.push;
-    let (object_radius, base_radius) = (config.scene.object_radius, config.robot.base_radius);
+    let base_radius = config.robot.base_radius;
     let band = config.scene.object_height;
     let (p, dir) = crate::push::direction(positions, index, goal)?;
     let steps = (MAX_BACKOFF / push.backoff_step).floor() as usize;
@@ -295,11 +366,13 @@ pub fn plan_arm_push(
             c[1] + uc * dir[1] + vc * dir[0],
         ];
         let copy = fp.scaled(centre, push.clearance_scale);
-        let clear =
-            |o: [f64; 2], gap: f64| copy.signed_distance_within(o, gap).is_none_or(|d| d > gap);
-        let free =
-            clear([0.0, 0.0], base_radius) && positions.iter().all(|&o| clear(o, object_radius));
-        if free {
+        if let Some(blocker) = first_blocker(&copy, positions, config) {
+            // Mostly the pushed object, start after start: once is enough to recheck.
+            if reads.blockers.last() != Some(&blocker) {
+                reads.blockers.push(blocker);
+            }
+        } else {
+            reads.taken = Some(copy);
             found = Some((c, q, fp, uc));
             break;
         }

@@ -2,6 +2,7 @@
 //! physics, the sorting task and its planners. Knows nothing of Python.
 #![warn(missing_docs)]
 
+pub mod arm_memo;
 pub mod batch;
 pub mod config;
 pub mod execute;
@@ -16,4 +17,3 @@ pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod task;
-pub mod timing_memo;

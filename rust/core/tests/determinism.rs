@@ -141,7 +141,7 @@ fn batch_masks_never_change_a_rollout() {
 }
 
 /// Masks and steps of random valid actions, Sort-v0 or Sort-v1 at n = 6, with the arm
-/// timings of earlier tables remembered or forgotten before every call.
+/// timings and plans of earlier tables remembered or forgotten before every call.
 fn valid_rollout(v1: bool, seed: u64, forget: bool) -> Vec<u64> {
     let mut config = if v1 {
         Config::from_toml_str(include_str!("../../../configs/v1.toml")).unwrap()
@@ -156,7 +156,7 @@ fn valid_rollout(v1: bool, seed: u64, forget: bool) -> Vec<u64> {
     let mut out = Vec::new();
     for _ in 0..12 {
         if forget {
-            task.clear_timing_memo();
+            task.clear_arm_memo();
         }
         let masks = task.action_masks();
         out.extend(masks.iter().map(|&m| u64::from(m)));
@@ -165,7 +165,7 @@ fn valid_rollout(v1: bool, seed: u64, forget: bool) -> Vec<u64> {
             break;
         }
         if forget {
-            task.clear_timing_memo();
+            task.clear_arm_memo();
         }
         let r = task
             .step(valid[actions.random_range(0..valid.len())] as i64)
@@ -180,7 +180,7 @@ fn valid_rollout(v1: bool, seed: u64, forget: bool) -> Vec<u64> {
 }
 
 #[test]
-fn remembered_arm_timings_never_change_masks_or_steps() {
+fn the_arm_memo_never_changes_masks_or_steps() {
     for v1 in [false, true] {
         for seed in 0..2 {
             assert_eq!(

@@ -183,7 +183,7 @@ impl Planner {
     /// first one does.
     pub fn clear_memo(&mut self) {
         self.task.clear_push_memo();
-        self.task.clear_timing_memo();
+        self.task.clear_arm_memo();
     }
 
     /// Pushes answered from the memo and pushes simulated since it was last emptied; `None`

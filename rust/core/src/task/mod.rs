@@ -17,6 +17,7 @@ use plan::PlanCache;
 pub use plan::{Invalid, Plan};
 pub use state::{SnapshotError, TaskState};
 
+use crate::arm_memo::ArmMemo;
 use crate::config::{Config, ExecutionMode, FailurePenalty, InvalidAction};
 use crate::execute::{Engine, Planar, PlanarPool};
 use crate::physics::Influence;
@@ -25,12 +26,10 @@ use crate::push_memo::PushMemo;
 use crate::render::Overlay;
 use crate::robot::timing::Timing;
 use crate::scene::{dist, on_table, Scene, SceneError};
-use crate::timing_memo::TimingMemo;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use std::cell::RefCell;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 /// The two kinds of high-level action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -177,9 +176,10 @@ pub struct Task {
     /// Remembered push outcomes, if on ([`Task::set_push_memo`]); not part of the state,
     /// since every entry holds for any state it matches.
     memo: Option<PushMemo>,
-    /// Remembered arm timings: like `memo`, not part of the state. In a cell because plans
-    /// are made through a shared borrow of the task.
-    timings: RefCell<TimingMemo>,
+    /// Remembered arm timings and push plans ([`crate::arm_memo`]): like `memo`, not part of
+    /// the state. Behind a lock because plans are made through a shared borrow of the task,
+    /// which the binding's classes must be able to share between threads (never contended).
+    arm: Mutex<ArmMemo>,
 }
 
 /// Sum of each object's distance to its goal centre (m): the paper's heuristic.
@@ -191,9 +191,9 @@ pub fn heuristic(scene: &Scene, positions: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
-/// Entries per object slot in each generation of the timing memo: a table's pick and push of
-/// each object, and room for the branches the arm's push plans retry.
-const TIMING_MEMO_PER_SLOT: usize = 4;
+/// Entries per object slot in each generation of the arm memo: a table's pick and push of each
+/// object, and room for the branches the arm's push plans retry.
+const ARM_MEMO_PER_SLOT: usize = 4;
 
 /// Sampled tables tried before reset gives up on a config where no action is ever valid.
 const RESET_ATTEMPTS: usize = 100;
@@ -240,7 +240,7 @@ impl Task {
             test_panic: false,
             spares: PlanarPool::default(),
             memo: None,
-            timings: RefCell::new(TimingMemo::new(TIMING_MEMO_PER_SLOT * slots)),
+            arm: Mutex::new(ArmMemo::new(ARM_MEMO_PER_SLOT * slots)),
         }
     }
 
@@ -258,11 +258,20 @@ impl Task {
         }
     }
 
-    /// Forgets every remembered arm timing ([`crate::timing_memo`]), which is always on:
-    /// timings come out bit-identical either way, so this only makes the next masks cost
-    /// what a first table's do.
-    pub fn clear_timing_memo(&mut self) {
-        self.timings.get_mut().clear();
+    /// Forgets every remembered arm timing and push plan ([`crate::arm_memo`]), which is
+    /// always on: plans come out bit-identical either way, so this only makes the next masks
+    /// cost what a first table's do.
+    pub fn clear_arm_memo(&mut self) {
+        self.arm
+            .get_mut()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clear();
+    }
+
+    /// The arm memo. A panic while it was held (caught at the binding) left every entry
+    /// whole, since an entry is inserted only once computed, so poisoning is ignored.
+    fn arm_memo(&self) -> MutexGuard<'_, ArmMemo> {
+        self.arm.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
     /// Pushes answered from the memo and pushes simulated since it was turned on or

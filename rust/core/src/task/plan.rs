@@ -4,7 +4,7 @@
 
 use super::{Action, ActionKind, Task};
 use crate::config::PushModel;
-use crate::footprint::{plan_arm_push, to_local};
+use crate::footprint::to_local;
 use crate::push::{self, PushPlan};
 use crate::robot::same_configuration;
 use crate::robot::timing::{ActionTiming, Infeasible, GRASP_SEGMENTS};
@@ -177,7 +177,7 @@ impl Task {
                 && on_table(&cfg.scene, q)
         };
         let timing = &self.model.timing;
-        let grasp = self.timings.borrow_mut().grasp(timing, s.positions[i]);
+        let grasp = self.arm_memo().grasp(timing, s.positions[i]);
         let mut unreachable = None;
         let pick = |q| {
             grasp
@@ -254,8 +254,7 @@ impl Task {
                 .map_err(no_sweep)?;
                 self.check_reach(i, &sweep, 0.5 * cfg.push.pusher_width, None)?;
                 let timing = self
-                    .timings
-                    .borrow_mut()
+                    .arm_memo()
                     .push(timing, sweep.start, sweep.end)
                     .map_err(infeasible)?;
                 Ok(Plan::Push { sweep, timing })
@@ -266,17 +265,17 @@ impl Task {
             PushModel::Arm => {
                 let mut reference = timing.home();
                 for _ in 0..ARM_PLAN_ATTEMPTS {
-                    let plan =
-                        plan_arm_push(&s.positions, i, s.goal_of(i), cfg, timing, &reference)
-                            .map_err(no_sweep)?;
+                    let plan = self
+                        .arm_memo()
+                        .arm_plan(&s.positions, i, s.goal_of(i), cfg, timing, &reference)
+                        .map_err(no_sweep)?;
                     let [_, u1, v0, v1] = plan
                         .start
                         .bounds(plan.sweep.start, plan.sweep.dir)
                         .expect("a planned footprint is not empty");
                     self.check_reach(i, &plan.sweep, u1, Some((v0, v1)))?;
                     let timed = self
-                        .timings
-                        .borrow_mut()
+                        .arm_memo()
                         .push(timing, plan.sweep.start, plan.sweep.end)
                         .map_err(infeasible)?;
                     let executed = timed.sweep().expect("a push has a sweep").config_at(0.0);
