@@ -14,6 +14,7 @@ from forearm_push.envs.sort import ForearmPushSortEnv
 from forearm_push.policies import (
     GreedyPolicy,
     LookaheadPolicy,
+    MCTSPolicy,
     PickPlacePolicy,
     PlannerPolicy,
     RandomPolicy,
@@ -117,6 +118,23 @@ def test_single_and_batched_decisions_agree(policy: PlannerPolicy) -> None:
     single = [int(policy.predict(o)[0]) for o in obs]
     assert batched.dtype == np.int64 and batched.shape == (16,)
     assert batched.tolist() == single
+
+
+def test_a_finished_table_gets_no_action_and_no_search() -> None:
+    """A NEXT_STEP vector env shows a failed episode's last observation, where an object
+    may be off the table: every planner answers 0 (no action), MCTS included, in a batch
+    beside running tables too."""
+    env = gym.make(ID, n_objects=[4, 4])
+    obs, _ = env.reset(seed=0)
+    fallen = obs.copy()
+    fallen[0] = -1.5  # object 0 beyond the table's edge
+    for policy in [*PLANNERS, MCTSPolicy(env, simulations=10)]:
+        actions, _ = policy.predict(np.stack([obs, fallen]))
+        assert actions[1] == 0 and int(policy.predict(fallen)[0]) == 0, policy.kind
+        assert actions[0] == int(policy.predict(obs)[0]), policy.kind
+    lookahead = LookaheadPolicy(env, depth=2, beam=3)
+    action, costs = lookahead.predict_with_costs(fallen)
+    assert action == 0 and np.isinf(costs).all()
 
 
 def test_the_lookaheads_costs_rank_its_choice_first_and_only_valid_actions() -> None:

@@ -79,8 +79,10 @@ class PlannerPolicy:
         deterministic: bool = True,
     ) -> tuple[NDArray[np.int64], Any]:
         """The action for one state observation ``(obs_len,)``, or the actions for a batch
-        ``(B, obs_len)``. A dict or pixel observation raises ``TypeError`` or ``ValueError``
-        saying the planners need the state observation."""
+        ``(B, obs_len)``. A table whose episode is over (the last observation of a failed
+        episode, which a NEXT_STEP vector env shows) has no action: 0, unsearched. A dict or
+        pixel observation raises ``TypeError`` or ``ValueError`` saying the planners need the
+        state observation."""
         obs = self._state_observation(observation)
         if obs.ndim == 1:
             return np.asarray(self._planner.decide(obs), dtype=np.int64), state

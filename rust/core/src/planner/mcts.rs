@@ -437,6 +437,31 @@ pub(super) mod tests {
     }
 
     #[test]
+    fn no_planner_searches_a_finished_table() {
+        let m = model(4);
+        let (_, obs) = table(&m, 0);
+        // Object 0 off the table, as in the last observation of a "fallen" episode.
+        let mut fallen = obs.clone();
+        fallen[0] = -1.5;
+        let kinds = [
+            mcts(10),
+            PlannerKind::Greedy,
+            PlannerKind::Lookahead { depth: 2, beam: 3 },
+            PlannerKind::Random,
+        ];
+        for kind in kinds {
+            let mut planner = Planner::new(m.clone(), kind, 0).unwrap();
+            assert_eq!(planner.decide(&fallen).unwrap(), None, "{kind:?}");
+            assert!(planner.decide(&obs).unwrap().is_some(), "{kind:?}");
+        }
+        let mut lookahead =
+            Planner::new(m, PlannerKind::Lookahead { depth: 2, beam: 3 }, 0).unwrap();
+        let (action, costs) = lookahead.decide_with_costs(&fallen).unwrap();
+        assert_eq!(action, None);
+        assert!(costs.iter().all(|c| c.is_infinite()));
+    }
+
+    #[test]
     fn decisions_are_valid_pure_and_seeded() {
         let m = model(6);
         let mut planner = Planner::new(m.clone(), mcts(40), 3).unwrap();

@@ -16,7 +16,7 @@ pub use lookahead::{MAX_BEAM, MAX_DEPTH};
 pub use mcts::{Evaluator, MctsParams, Uniform, MAX_ROLLOUT, MAX_SIMULATIONS};
 pub use optimum::{optimum, Optimum, OptimumError, MAX_OPTIMUM_NODES};
 
-use crate::task::{Action, ActionKind, Model, Task};
+use crate::task::{Action, ActionKind, Model, Status, Task};
 use greedy::score;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -207,8 +207,10 @@ impl Planner {
         self.task.obs_len()
     }
 
-    /// Loads the table in `obs` into the planner's task; the seed of its random choices.
-    fn load(&mut self, obs: &[f32]) -> Result<u64, PlannerError> {
+    /// Loads the table in `obs` into the planner's task; the seed of its random choices, or
+    /// `None` when its episode is over (an object off the table, every object sorted, or no
+    /// action valid): no action can be taken there, so no planner searches it.
+    fn load(&mut self, obs: &[f32]) -> Result<Option<u64>, PlannerError> {
         let expected = self.task.obs_len();
         if obs.len() != expected {
             return Err(PlannerError::ObservationLength {
@@ -221,14 +223,15 @@ impl Planner {
         }
         let seed = obs_seed(self.seed, obs);
         self.task.load_observation(obs, seed);
-        Ok(seed)
+        Ok((self.task.status() == Status::Running).then_some(seed))
     }
 
     /// [`Planner::decide`]'s action for the table in `obs`, with the lookahead's estimated
     /// completion time (s) through each action, indexed as the action space and infinite
     /// for invalid actions: the least cost of its search's leaves through that action, where
     /// a node the beam dropped is a leaf at its estimate then, but never below the chosen
-    /// action's cost, which is the least. Only the lookahead has such costs.
+    /// action's cost, which is the least. Only the lookahead has such costs. A finished
+    /// table has no action and every cost infinite.
     pub fn decide_with_costs(
         &mut self,
         obs: &[f32],
@@ -236,13 +239,18 @@ impl Planner {
         let PlannerKind::Lookahead { depth, beam } = self.kind else {
             return Err(PlannerError::NoCosts(self.kind));
         };
-        self.load(obs)?;
+        if self.load(obs)?.is_none() {
+            return Ok((None, vec![f64::INFINITY; self.n_actions()]));
+        }
         Ok(self.lookahead(depth, beam))
     }
 
-    /// The action for the table in `obs`, or `None` when no action is valid.
+    /// The action for the table in `obs`, or `None` when no action is valid (as on a table
+    /// whose episode is over: the final observation of a failed episode, say).
     pub fn decide(&mut self, obs: &[f32]) -> Result<Option<usize>, PlannerError> {
-        let seed = self.load(obs)?;
+        let Some(seed) = self.load(obs)? else {
+            return Ok(None);
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         Ok(match self.kind {
             PlannerKind::Greedy => {
