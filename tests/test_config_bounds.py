@@ -30,6 +30,8 @@ LOOP_BOUNDS: list[tuple[str, Any, str]] = [
     ("timing.approach_samples", 1, r"in \[2, 1000\]"),
     ("timing.approach_samples", 5000, r"in \[2, 1000\]"),
     ("timing.cartesian_speed", 1e-3, r">= 0.0005 m / physics.dt = 0.01 m/s"),
+    ("timing.gripper_close", 1e5, r"in \[0, 60\] s"),
+    ("timing.gripper_open", -1.0, r"in \[0, 60\] s"),
     ("task.max_steps", 0, r"in \[1, 1000000\]"),
     ("task.max_steps", 2_000_000, r"in \[1, 1000000\]"),
     ("render.width", 0, r"in \[1, 4096\]"),
@@ -61,6 +63,20 @@ POSE_BOUNDS: list[tuple[str, Any, str]] = [
 def test_loop_counts_out_of_range_raise_naming_the_key(key: str, value: Any, rule: str) -> None:
     with pytest.raises(ConfigError, match=rf"`{key}(\[\d\])?` = .*out of range: {rule}"):
         gym.make(ID, **{key: value})
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("velocity_scaling", 1e-6, r"joint 0 turns at most .* rad/s .*>= 0.05 rad/s"),
+        ("max_joint_velocity", 1e-3, r"joint 0 turns at most 0.0005 rad/s .*>= 0.05 rad/s"),
+        ("max_joint_acceleration", 1e-3, r"accelerate at most 0.0005 rad/s\^2 .*>= 0.05"),
+    ],
+)
+def test_joints_too_slow_for_a_bounded_3d_step_raise(key: str, value: float, message: str) -> None:
+    # At 1e-6 of the default speed, one 3D pick would step for days with the GIL released.
+    with pytest.raises(ConfigError, match=message):
+        gym.make(ID, execution="3d", **{key: value})
 
 
 def test_the_bounds_still_run_an_episode() -> None:

@@ -582,6 +582,11 @@ impl Config {
             "m: the table's size sets the longest sweep",
         );
         const GRIPPER: Rule = Rule::Between(0.0, MAX_GRIPPER, "m");
+        const GRIPPER_TIME: Rule = Rule::Between(
+            0.0,
+            MAX_GRIPPER_TIME,
+            "s: the 3D execution steps through it",
+        );
         let floats: [(&str, f64, Rule); 49] = [
             (
                 "robot.base_radius",
@@ -621,8 +626,8 @@ impl Config {
                     "rad",
                 ),
             ),
-            ("timing.gripper_close", t.gripper_close, Rule::NonNegative),
-            ("timing.gripper_open", t.gripper_open, Rule::NonNegative),
+            ("timing.gripper_close", t.gripper_close, GRIPPER_TIME),
+            ("timing.gripper_open", t.gripper_open, GRIPPER_TIME),
             ("timing.home[0]", t.home[0], Rule::Any),
             ("timing.home[1]", t.home[1], Rule::Any),
             ("timing.home[2]", t.home[2], Rule::Positive),
@@ -908,6 +913,9 @@ pub const MAX_COLLISION_STEP: f64 = 0.5;
 /// Largest gripper size (m).
 pub const MAX_GRIPPER: f64 = 0.5;
 
+/// Longest gripper closing or opening (s).
+pub const MAX_GRIPPER_TIME: f64 = 60.0;
+
 /// Largest object height (m).
 pub const MAX_OBJECT_HEIGHT: f64 = 1.0;
 
@@ -1007,7 +1015,9 @@ mod tests {
 
     /// Each number that sets a loop count, with a value beyond its bound on either side
     /// where it has two, as a TOML section, key and value.
-    const LOOP_BOUNDS: [(&str, &str, &str); 30] = [
+    const LOOP_BOUNDS: [(&str, &str, &str); 32] = [
+        ("timing", "gripper_close", "61.0"),
+        ("timing", "gripper_open", "-1.0"),
         ("push", "backoff_step", "1e-9"),
         ("push", "backoff_step", "1.0"),
         ("physics", "dt", "1e-9"),

@@ -171,7 +171,35 @@ pub enum TimingError {
     /// The URDF has no link whose height tells elbow up from elbow down.
     #[error("the URDF has no `forearm_link` to choose the elbow-up home configuration")]
     NoElbowLink,
+    /// A joint's speed limit is below [`MIN_JOINT_SPEED`].
+    #[error(
+        "joint {joint} turns at most {speed} rad/s (`timing.max_joint_velocity`, capped by the \
+         URDF's limit, times `timing.velocity_scaling`): out of range, >= {MIN_JOINT_SPEED} \
+         rad/s, since a joint move's duration sets how long the 3D execution steps"
+    )]
+    JointSpeed {
+        /// The joint's index.
+        joint: usize,
+        /// Its speed limit (rad/s).
+        speed: f64,
+    },
+    /// The joints' acceleration limit is below [`MIN_JOINT_ACCELERATION`].
+    #[error(
+        "the joints accelerate at most {0} rad/s^2 (`timing.max_joint_acceleration` times \
+         `timing.velocity_scaling`): out of range, >= {MIN_JOINT_ACCELERATION} rad/s^2, since \
+         a joint move's duration sets how long the 3D execution steps"
+    )]
+    JointAcceleration(f64),
 }
+
+/// Least speed limit of any joint, `timing.max_joint_velocity` (capped by the URDF's)
+/// times `timing.velocity_scaling` (rad/s): a joint turns its whole 4 pi range in at most
+/// about 250 s.
+pub const MIN_JOINT_SPEED: f64 = 0.05;
+
+/// Least joint acceleration limit, `timing.max_joint_acceleration` times
+/// `timing.velocity_scaling` (rad/s^2).
+pub const MIN_JOINT_ACCELERATION: f64 = 0.05;
 
 /// The timing model of one robot under one [`TimingConfig`].
 #[derive(Debug, Clone)]
@@ -236,6 +264,15 @@ impl Timing {
         let urdf_v = robot.velocity_limits();
         let vmax = std::array::from_fn(|j| cfg.max_joint_velocity.min(urdf_v[j]) * s);
         let amax = cfg.max_joint_acceleration * s;
+        if let Some(joint) = (0..6).find(|&j| vmax[j] < MIN_JOINT_SPEED) {
+            return Err(TimingError::JointSpeed {
+                joint,
+                speed: vmax[joint],
+            });
+        }
+        if amax < MIN_JOINT_ACCELERATION {
+            return Err(TimingError::JointAcceleration(amax));
+        }
         let [hx, hy, hz] = cfg.home;
         let pose = down_pose(hx, hy, hz, libm::atan2(hy, hx));
         let home =
@@ -777,6 +814,32 @@ mod tests {
 
     fn model() -> Timing {
         Timing::new(Ur5::embedded(), Config::default().timing).unwrap()
+    }
+
+    #[test]
+    fn joints_too_slow_for_a_bounded_move_are_refused() {
+        let slow = |edit: fn(&mut TimingConfig)| {
+            let mut cfg = Config::default().timing;
+            edit(&mut cfg);
+            Timing::new(Ur5::embedded(), cfg).unwrap_err()
+        };
+        assert!(matches!(
+            slow(|c| c.velocity_scaling = 1e-6),
+            TimingError::JointSpeed { joint: 0, .. }
+        ));
+        assert!(matches!(
+            slow(|c| c.max_joint_velocity = 0.01),
+            TimingError::JointSpeed { .. }
+        ));
+        assert!(matches!(
+            slow(|c| c.max_joint_acceleration = 0.01),
+            TimingError::JointAcceleration(_)
+        ));
+        // Just above the least allowed, the default's joints scaled down, it builds.
+        let mut cfg = Config::default().timing;
+        cfg.velocity_scaling = 1.001 * MIN_JOINT_SPEED / cfg.max_joint_velocity;
+        cfg.max_joint_acceleration = 1.001 * MIN_JOINT_ACCELERATION / cfg.velocity_scaling;
+        assert!(Timing::new(Ur5::embedded(), cfg).is_ok());
     }
 
     #[test]
