@@ -89,6 +89,12 @@ def test_bad_input_raises() -> None:
     with pytest.raises(ValueError, match="num_envs"):
         SortVecEnv(0)
     env.step(np.array([0, 0]))
+    # Reset options are refused, not dropped: the batch draws its own tables.
+    env.set_options({"scene": {"positions": [[-0.4, 0.0]], "colors": [0]}})
+    with pytest.raises(ValueError, match="unknown reset option 'scene'"):
+        env.reset()
+    env.set_options(None)
+    env.reset()
 
 
 def test_maskable_ppo_trains_under_vec_monitor(tmp_path: object) -> None:

@@ -62,6 +62,8 @@ def test_a_pickled_snapshot_has_the_same_future() -> None:
             out.append(obs.tobytes() + np.float64(reward).tobytes())
             if terminated or truncated:
                 env.reset()
+        # An unseeded reset goes on with the snapshot's generator.
+        out.append(env.reset()[0].tobytes())
         return out
 
     expected = future(env)
@@ -69,6 +71,10 @@ def test_a_pickled_snapshot_has_the_same_future() -> None:
     other.reset(seed=99)
     other.set_state(copied)
     assert future(other) == expected
+    # A new env, never reset, is started by the snapshot.
+    fresh = gym.make(ID).unwrapped
+    fresh.set_state(copied)
+    assert future(fresh) == expected
 
 
 def test_bad_snapshot_bytes_raise_value_error() -> None:

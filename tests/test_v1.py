@@ -30,6 +30,29 @@ def test_configs_v1_toml_holds_the_registered_overrides() -> None:
     assert (v0["timing"]["sweep_roll"], v0["timing"]["sweep_tilt"]) == (0.0, 0.0)
 
 
+def test_a_config_or_an_override_wins_over_sort_v1s_defaults(tmp_path: Path) -> None:
+    mine = tmp_path / "my.toml"
+    mine.write_text("[timing]\npush_height = 0.05\n")
+    tilt = V1_OVERRIDES["timing.sweep_tilt"]
+    for config in (mine, str(mine), {"timing": {"push_height": 0.05}},
+                   {"timing.push_height": 0.05}):  # fmt: skip
+        timing = config_dict(gym.make(SORT_V1, config=config).unwrapped.config)["timing"]
+        assert (timing["push_height"], timing["sweep_tilt"]) == (0.05, tilt), config
+    for made in (
+        gym.make(SORT_V1, push_height=0.05).unwrapped,
+        gym.make_vec(SORT_V1, 2, vectorization_mode="vector_entry_point", push_height=0.05),
+    ):
+        timing = config_dict(made.config)["timing"]
+        assert (timing["push_height"], timing["sweep_tilt"]) == (0.05, tilt)
+    vec = gym.make_vec(SORT_V1, 2, vectorization_mode="vector_entry_point",
+                       config={"push": {"model": "paper"}})  # fmt: skip
+    cfg = config_dict(vec.config)
+    assert cfg["push"]["model"] == "paper" and cfg["timing"]["sweep_tilt"] == tilt
+    # A Config holds every key: it is taken as it is.
+    paper = config_dict(gym.make(SORT_V1, config=load_config()).unwrapped.config)
+    assert paper == config_dict(load_config())
+
+
 def test_the_arm_touches_one_object_where_the_block_sweeps_three() -> None:
     # Object 1 pushed along +y toward its goal; objects 0 and 2 beside its line, within the
     # block's 0.32 m but off the side of the arm's footprint that trails the tool.

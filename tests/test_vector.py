@@ -223,6 +223,16 @@ def test_unknown_reset_options_raise() -> None:
     env.step(np.array([0, 0]))
 
 
+def test_a_seed_that_is_no_int_nor_list_raises_naming_it() -> None:
+    env = SortVectorEnv(2)
+    with pytest.raises(TypeError, match=r"seed must be an int, a list .* not 1.5"):
+        env.reset(seed=1.5)
+    with pytest.raises(ValueError, match="got 3 seeds for 2 envs"):
+        env.reset(seed=[0, 1, 2])
+    first, _ = env.reset(seed=(4, 5))
+    assert np.array_equal(first, env.reset(seed=[4, 5])[0])
+
+
 def lockstep(
     wrap: Callable[[SortVectorEnv], gym.vector.VectorEnv], steps: int = 60
 ) -> tuple[SortVectorEnv, Any, list[tuple[Any, Any]]]:

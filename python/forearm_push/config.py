@@ -24,16 +24,21 @@ class UnexpectedKeywordError(ConfigError, TypeError):
     __module__ = "forearm_push"
 
 
-def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
+def load_config(
+    config: ConfigLike = None, *, defaults: Mapping[str, Any] | None = None, **overrides: Any
+) -> Config:
     """Build a :class:`Config`.
 
     ``config`` is ``None`` (the paper's setup, embedded), a path to a TOML file holding the
     keys that differ, a mapping of sections (``{"scene": {"n_objects": [3, 5]}}``) or of
     ``"section.key"`` entries, or a ``Config``. ``overrides`` apply last; a bare key
-    (``velocity_scaling=0.3``) names the one section that has it. Unknown keys, NaN and
-    out-of-range values raise :class:`forearm_push.ConfigError` naming the key; an override
-    that names no key raises :class:`UnexpectedKeywordError`, which is also a ``TypeError``;
-    a missing file raises ``FileNotFoundError``.
+    (``velocity_scaling=0.3``) names the one section that has it. ``defaults`` (``"section.key"``
+    entries; an env id's, as Sort-v1's) apply beneath both: each only where neither
+    ``config`` nor ``overrides`` sets its key, and never under a ``Config``, which sets
+    every key. Unknown keys, NaN and out-of-range values raise
+    :class:`forearm_push.ConfigError` naming the key; an override that names no key raises
+    :class:`UnexpectedKeywordError`, which is also a ``TypeError``; a missing file raises
+    ``FileNotFoundError``.
     """
     for key in overrides:
         if key not in _config_keys():
@@ -54,7 +59,34 @@ def load_config(config: ConfigLike = None, **overrides: Any) -> Config:
             f"config must be a path, a mapping or a Config, not {type(config).__name__}"
         )
     entries.extend(overrides.items())
+    if defaults:
+        given = _keys_given(config, entries)
+        entries[:0] = [(k, v) for k, v in defaults.items() if k not in given]
     return Config(path, entries)
+
+
+def _keys_given(config: ConfigLike, entries: list[tuple[str, Any]]) -> set[str]:
+    """The ``section.key`` names that ``config`` and ``entries`` (its own and the
+    overrides) set: every key for a ``Config``."""
+    paper = tomllib.loads(Config.paper_toml())
+    if isinstance(config, Config):
+        return {f"{section}.{key}" for section, table in paper.items() for key in table}
+    pairs = list(entries)
+    if isinstance(config, str | os.PathLike):
+        try:
+            with open(config, "rb") as f:
+                pairs.extend(tomllib.load(f).items())
+        except (OSError, ValueError):
+            pass  # The core reports the missing or malformed file.
+    given = set()
+    for name, value in pairs:
+        if isinstance(value, Mapping):  # a whole section
+            given.update(f"{name}.{key}" for key in value)
+        elif "." in name:
+            given.add(name)
+        else:  # a bare key: the sections that have it
+            given.update(f"{section}.{name}" for section, table in paper.items() if name in table)
+    return given
 
 
 @functools.cache

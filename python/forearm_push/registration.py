@@ -12,7 +12,8 @@ SORT_V1 = "forearm_push/Sort-v1"
 
 #: What Sort-v1 changes from the paper's config (configs/v1.toml holds the same keys): the
 #: arm's own footprint as the pusher, in the sweep pose `forearm-push sweep-pose` chose
-#: (docs/v1/sweep_pose.md).
+#: (docs/v1/sweep_pose.md). They are the id's ``defaults``: a config or an override that
+#: sets one of these keys wins.
 V1_OVERRIDES: dict[str, Any] = {
     "push.model": "arm",
     "timing.push_height": 0.03,
@@ -31,7 +32,7 @@ def register_envs() -> None:
     # No max_episode_steps: the env truncates at its own task.max_steps, so a config or an
     # override that changes it is obeyed (a registered TimeLimit would cut episodes at its
     # fixed limit); the env's spec reports the limit.
-    for env_id, kwargs in ((SORT_V0, {}), (SORT_V1, V1_OVERRIDES)):
+    for env_id, kwargs in ((SORT_V0, {}), (SORT_V1, {"defaults": V1_OVERRIDES})):
         if env_id in gym.registry:
             continue
         gym.register(

@@ -27,7 +27,7 @@ except ImportError as e:
 
 from forearm_push._core import Batch
 from forearm_push.config import ConfigLike, load_config
-from forearm_push.envs.sort import ForearmPushSortEnv
+from forearm_push.envs.sort import ForearmPushSortEnv, check_options
 from forearm_push.vector import (
     TERMINATIONS,
     batch_obs,
@@ -44,7 +44,9 @@ class SortVecEnv(VecEnv):
 
     ``seed(s)`` then ``reset()`` gives env i the episodes of a single env reset with seed
     ``s + i``. Attributes set with ``set_attr`` are kept per env and read back by
-    ``get_attr``; other names are read from a prototype single env (spaces, config).
+    ``get_attr``; other names are read from a prototype single env (spaces, config). It
+    takes no reset options: after ``set_options`` with any key, ``reset`` raises
+    ``ValueError``, as ``SortVectorEnv.reset`` does.
     """
 
     def __init__(
@@ -64,6 +66,10 @@ class SortVecEnv(VecEnv):
         )
 
     def reset(self) -> VecEnvObs:
+        # Like SortVectorEnv, the batch takes no reset options (a given scene is a single
+        # env's); set_options would otherwise be dropped silently.
+        for options in self._options:
+            check_options(options, ())
         self._batch.reset(seed_streams(list(self._seeds), self.num_envs, first=not self._started))
         self._reset_seeds()
         self._reset_options()

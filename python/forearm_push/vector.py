@@ -3,6 +3,7 @@ num_envs=N, vectorization_mode="vector_entry_point")``."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, NoReturn
 
 import gymnasium as gym
@@ -40,8 +41,12 @@ def seed_streams(seed: int | list[int | None] | None, n: int, first: bool) -> li
         seeds: list[int | None] = [None] * n
     elif isinstance(seed, int | np.integer):
         seeds = [int(seed) + i for i in range(n)]
-    else:
+    elif isinstance(seed, list | tuple | range | np.ndarray):
         seeds = list(seed)
+    else:
+        raise TypeError(
+            f"seed must be an int, a list of ints (or None) per env, or None, not {seed!r}"
+        )
     if len(seeds) != n:
         raise ValueError(f"got {len(seeds)} seeds for {n} envs")
     if first:
@@ -124,13 +129,14 @@ class SortVectorEnv(gym.vector.VectorEnv[Any, Any, Any]):
         threads: int = 0,
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
+        defaults: Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not one of [None, 'rgb_array']")
-        self.config = load_config(config, **overrides)
+        self.config = load_config(config, defaults=defaults, **overrides)
         # gym.make_vec passes the registered step limit; like the TimeLimit wrapper of a
         # single env, the lower of it and task.max_steps truncates.
         limit = config_dict(self.config)["task"]["max_steps"]

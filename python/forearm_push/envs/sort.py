@@ -83,13 +83,15 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     Minus the action's duration in seconds, so the undiscounted return is minus the task
     completion time, the paper's metric. A masked action costs ``task.invalid_action_penalty``
-    seconds (default 2). Failing never pays: the step that ends an episode "fallen" or
-    "stuck" also costs ``task.failure_penalty`` seconds per object unsorted before or after
-    it (whichever are more). The default, ``"auto"``, is an upper bound on the duration of
-    any pick&place, from the arm's limits alone (``forearm_push.robot.UR5().pick_time_bound()``,
-    31.9 s against about 9.5 s for a typical pick), so a failure returns less than finishing
-    by pick&place from where the failing action was chosen; a number sets it, 0 turns it off.
-    ``info["elapsed"]`` still counts the arm's time only. Optional terms, off by default:
+    seconds (default 2). Failing never pays: the step that ends an episode "fallen",
+    "stuck" or (in 3D) "toppled" also costs ``task.failure_penalty`` seconds per object
+    unsorted before or after it (whichever are more). The default, ``"auto"``, is an upper
+    bound on the duration of any pick&place, from the arm's limits alone
+    (``forearm_push.robot.UR5().pick_time_bound()``, 31.9 s against about 9.5 s for a
+    typical pick), so a failure returns less than finishing by pick&place from where the
+    failing action was chosen; a number sets it, 0 turns it off.
+    ``info["elapsed"]`` leaves the failure penalty out (a masked action's penalty is its
+    duration, and counts). Optional terms, off by default:
     ``task.progress_weight`` times the decrease of the heuristic (sum of object-to-goal-centre
     distances, m), and ``task.success_bonus`` on success.
 
@@ -131,6 +133,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     |-------------|-------------------------|---------|------------------------------------------|
     | config      | path, dict, Config, None | None   | keys that differ from configs/paper.toml |
     | render_mode | "rgb_array", "human", None | None | top-down frames; human needs pygame |
+    | defaults    | dict, None              | None    | keys beneath config and overrides (v1's) |
     | **overrides | any                     |         | ``key`` or ``section.key`` = value       |
 
     ``execution="3d"`` (``physics.execution``, default ``"2d"``) executes each step with the
@@ -145,7 +148,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
 
     ``info`` holds ``duration``, ``elapsed``, ``action_kind``, ``action_object``,
     ``action_valid``, ``objects_moved`` (and the indices ``moved``), ``sorted``,
-    ``is_success``, ``termination`` and, for an invalid action, ``invalid_reason``. A step
+    ``is_success``, ``termination``, for a valid pick its place point ``place``, for a
+    valid push its sweep's ends ``sweep_start`` and ``sweep_end``, and, for an invalid
+    action, ``invalid_reason``. A step
     executed in 3D adds ``contacts`` (dicts of ``link``, ``object``, ``motion``,
     ``segment``, ``time``; a pick's carried object is the link ``"picked_object"``),
     ``contacts_outside_sweep``, ``toppled``, ``fallen`` and ``missed_grasp``.
@@ -178,7 +183,8 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     down: ``timing.push_height``, ``timing.sweep_roll``, ``timing.sweep_tilt``), which
     brings the forearm into the band; the paper's pose puts only the wrist there. Both ids
     take the same arguments; ``forearm_push.registration.V1_OVERRIDES`` (and
-    ``configs/v1.toml``) are what v1 changes.
+    ``configs/v1.toml``) are what v1 changes, registered as its ``defaults``: a ``config``
+    or an override that sets one of those keys wins.
 
     ## Version History
 
@@ -198,6 +204,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         self,
         config: ConfigLike = None,
         render_mode: str | None = None,
+        defaults: Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -205,7 +212,7 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
                 f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
             )
         self.render_mode = render_mode
-        self.config = load_config(config, **overrides)
+        self.config = load_config(config, defaults=defaults, **overrides)
         self._core = SortCore(self.config)
         cfg = config_dict(self.config)
         self.slots: int = self._core.slots
@@ -334,8 +341,10 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         return self._core.action_masks()
 
     def predict(self, action: Any) -> dict[str, Any]:
-        """What ``action`` would do (``positions`` after it, ``duration``, ``action_valid``,
-        ``moved``), without changing the environment."""
+        """What ``action`` would do, without changing the environment: ``positions`` after
+        it, ``duration``, ``action_valid``, ``action_kind``, ``action_object``,
+        ``objects_moved`` and ``moved``, and the pick's ``place`` or the push's
+        ``sweep_start`` and ``sweep_end``."""
         return self._core.predict(self._action_index(action))
 
     def animate(self, action: Any, frames: int = 12) -> list[NDArray[np.uint8]]:
@@ -351,10 +360,13 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
         return self._core.get_state()
 
     def set_state(self, state: TaskState) -> None:
-        """Restore a snapshot taken by ``get_state``."""
+        """Restore a snapshot taken by ``get_state``. The env is then started, even a new
+        one: ``step`` goes on from the snapshot, and an unseeded ``reset()`` draws from its
+        generator."""
         if not isinstance(state, TaskState):
             raise TypeError(f"state must come from get_state(), not {type(state).__name__}")
         self._core.set_state(state)
+        self._started = True
 
     @property
     def positions(self) -> NDArray[np.float64]:
