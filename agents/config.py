@@ -99,6 +99,10 @@ class Distill:
     # temperature) over the valid actions, the teacher's estimated completion time through
     # each (s), instead of the one action it chose. 0 fits the choice.
     temperature: float = 0.0
+    # Weight of the push-ranking loss (the lookahead only): above 0, in every state with a
+    # valid push, the student's distribution over the valid pushes alone also fits the push
+    # the teacher's costs rank first, whichever action the teacher chose there.
+    push_weight: float = 0.0
 
 
 @dataclass
@@ -266,14 +270,17 @@ class TrainConfig:
             raise TrainConfigError(
                 f"distill.learning_rate: must be a finite number > 0, got {d.learning_rate}"
             )
-        for key, value in (("vf_coef", d.vf_coef), ("temperature", d.temperature)):
+        for key, value in (
+            ("vf_coef", d.vf_coef), ("temperature", d.temperature), ("push_weight", d.push_weight)
+        ):  # fmt: skip
             if not (math.isfinite(value) and value >= 0):
                 raise TrainConfigError(f"distill.{key}: must be a finite number >= 0, got {value}")
-        if d.temperature and d.teacher != "lookahead":
-            raise TrainConfigError(
-                f"distill.temperature: soft targets need the teacher 'lookahead' (the one "
-                f"with action costs), not {d.teacher!r}"
-            )
+        for key, value in (("temperature", d.temperature), ("push_weight", d.push_weight)):
+            if value and d.teacher != "lookahead":
+                raise TrainConfigError(
+                    f"distill.{key}: needs the teacher 'lookahead' (the one with action "
+                    f"costs), not {d.teacher!r}"
+                )
 
     def _check_hyperparameters(self) -> None:
         params, reserved = hyperparameters_of(self.algorithm)

@@ -11,13 +11,16 @@ policy, and the data comes from its training env, the Rust batch:
    teacher's action with probability ``beta_decay ** k`` (so the teacher alone at k = 0)
    and the student's deterministic masked action otherwise. Every visited state is labelled
    with the teacher's decision on the batch's observations (``Planner.decide_batch``, in
-   Rust, in parallel across the envs), whoever acted. With ``distill.temperature`` > 0
-   the lookahead also gives its estimated completion time through every action
-   (``LookaheadPolicy.predict_with_costs``).
+   Rust, in parallel across the envs), whoever acted. With ``distill.temperature`` or
+   ``distill.push_weight`` > 0 the lookahead also gives its estimated completion time
+   through every action (``LookaheadPolicy.predict_with_costs``).
 2. The aggregated data of all iterations so far trains the policy for ``distill.epochs``
    passes: cross-entropy of the teacher's action under the masked logits (or, with a
    temperature, of the soft targets softmax(-cost / temperature) over the valid actions,
-   which tell near-ties from real preferences), plus
+   which tell near-ties from real preferences), plus ``push_weight`` times the
+   cross-entropy, in each state with a valid push, of the push the costs rank first under
+   the logits of the valid pushes alone (which push to make is where a student misses the
+   lookahead most, and a state where the teacher picks still ranks the pushes), plus
    ``vf_coef`` times the squared error of the value head against the discounted return
    actually observed, in the reward normaliser's units (``VecNormalize``'s running return
    statistics, updated while collecting), so that PPO starts with a critic of the right
@@ -29,10 +32,10 @@ policy, and the data comes from its training env, the Rust batch:
    writing ``out/model.zip``. With ``total_timesteps = 0`` the distilled policy is the run's.
 
 ``out`` also gets ``distill.json`` (per iteration: the student's agreement with the teacher
-on the new states before training on them, the losses, the collected episodes' mean
-completion time, the wall times) and ``dataset.npz`` (observations, masks, labels, raw
-rewards, ends of episodes, the iteration of every state and, with soft targets, the
-costs). Deterministic per seed: torch
+on the new states before training on them, with costs also its agreement on the best
+push, the losses, the collected episodes' mean completion time, the wall times) and
+``dataset.npz`` (observations, masks, labels, raw rewards, ends of episodes, the iteration
+of every state and, with costs, the costs). Deterministic per seed: torch
 is seeded and runs ``torch_threads`` threads, the minibatches come from a seeded generator,
 and the batch and planners are deterministic at any thread count.
 """
@@ -76,8 +79,14 @@ class Rollout:
     dones: NDArray[np.bool_]
     truncated: NDArray[np.bool_]
     episode_seconds: list[float]
-    # The teacher's estimated completion time through each action, for soft targets.
+    # The teacher's estimated completion time through each action, for soft targets and
+    # the push ranking.
     costs: NDArray[np.float64] | None = None
+
+
+def uses_costs(config: TrainConfig) -> bool:
+    """Whether the recipe fits the teacher's action costs (soft targets or push ranking)."""
+    return config.distill.temperature > 0 or config.distill.push_weight > 0
 
 
 def teacher_of(config: TrainConfig) -> PlannerPolicy:
@@ -95,13 +104,13 @@ def collect(
     env.seed(config.seed + SEED_STRIDE * (iteration + 1))
     obs = env.reset()
     steps = -(-config.distill.states // env.num_envs)
-    soft = config.distill.temperature > 0
-    keys = FIELDS + ("costs",) * soft
+    with_costs = uses_costs(config)
+    keys = FIELDS + ("costs",) * with_costs
     out: dict[str, list[Any]] = {k: [] for k in keys}
     seconds: list[float] = []
     for _ in tqdm(range(steps), desc=f"DAgger iteration {iteration}", disable=not progress):
         masks = get_action_masks(env)
-        if soft:
+        if with_costs:
             assert isinstance(teacher, LookaheadPolicy)
             labels, costs = teacher.predict_with_costs(obs)
             out["costs"].append(costs)
@@ -163,37 +172,83 @@ def fit(
     masks = flat(r.masks for r in rollouts)
     labels = flat(r.labels for r in rollouts)
     returns, has_return = flat(targets), flat(known).float()
-    soft = None
-    if d.temperature > 0:
-        soft = torch.as_tensor(soft_targets(flat(r.costs for r in rollouts).numpy(), d.temperature))
+    soft = best_push = None
+    push_valid = masks & torch.as_tensor(is_push(masks.shape[-1]))
+    if uses_costs(config):
+        costs = flat(r.costs for r in rollouts).numpy()
+        if d.temperature > 0:
+            soft = torch.as_tensor(soft_targets(costs, d.temperature))
+        if d.push_weight > 0:
+            best_push = torch.as_tensor(best_pushes(costs))
     policy.set_training_mode(True)
     for _ in range(d.epochs):
-        sums = np.zeros(2)
+        sums = np.zeros(3)
         batches = 0
         order = torch.as_tensor(rng.permutation(len(obs)))
         for idx in order.split(d.batch_size):
-            if soft is None:
+            if soft is None and best_push is None:
                 values, log_prob, _ = policy.evaluate_actions(
                     obs[idx], labels[idx], action_masks=masks[idx]
                 )
                 policy_loss = -log_prob.mean()
             else:
-                # Cross-entropy of the soft targets; masked actions have none, so their
-                # (very negative, finite) log-probabilities weigh nothing.
+                # Torch's categorical holds normalised logits: log-probabilities.
                 dist = policy.get_distribution(obs[idx], action_masks=masks[idx])
                 values = policy.predict_values(obs[idx])
-                policy_loss = -(soft[idx] * dist.distribution.logits).sum(-1).mean()
+                log_probs = dist.distribution.logits
+                if soft is None:
+                    policy_loss = -log_probs.gather(1, labels[idx, None]).mean()
+                else:
+                    # Cross-entropy of the soft targets; masked actions have none, so their
+                    # (very negative, finite) log-probabilities weigh nothing.
+                    policy_loss = -(soft[idx] * log_probs).sum(-1).mean()
+            push_loss = torch.zeros(())
+            if best_push is not None and (has := best_push[idx] >= 0).any():
+                # The log-probabilities renormalised over the valid pushes alone.
+                among = torch.where(push_valid[idx][has], log_probs[has], -torch.inf)
+                chosen = best_push[idx][has, None]
+                push_loss = -torch.log_softmax(among, -1).gather(1, chosen).mean()
             weight = has_return[idx]
             value_loss = (weight * (values.flatten() - returns[idx]) ** 2).sum() / weight.sum(
             ).clamp(min=1)  # fmt: skip
             optimizer.zero_grad()
-            (policy_loss + d.vf_coef * value_loss).backward()
+            (policy_loss + d.push_weight * push_loss + d.vf_coef * value_loss).backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), model.max_grad_norm)
             optimizer.step()
-            sums += (policy_loss.item(), value_loss.item())
+            sums += (policy_loss.item(), value_loss.item(), push_loss.item())
             batches += 1
     policy.set_training_mode(False)
-    return {"policy_loss": sums[0] / batches, "value_loss": sums[1] / batches}
+    losses = {"policy_loss": sums[0] / batches, "value_loss": sums[1] / batches}
+    if best_push is not None:
+        losses["push_loss"] = sums[2] / batches
+    return losses
+
+
+def is_push(n_actions: int) -> NDArray[np.bool_]:
+    """Which of the ``2 N`` actions are pushes: the upper half."""
+    return np.arange(n_actions) >= n_actions // 2
+
+
+def best_pushes(costs: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Per row of ``costs`` (states x actions), the action index of the push of least cost
+    (the lowest index among equals), or -1 where no push is valid (every push infinite)."""
+    pushes = np.where(is_push(costs.shape[-1]), costs, np.inf)
+    best = pushes.argmin(axis=-1)
+    return np.where(np.isfinite(pushes.min(axis=-1)), best, -1)
+
+
+def push_agreement(model: MaskablePPO, rollout: Rollout) -> float:
+    """Over ``rollout``'s states with a valid push, the share where the push the student's
+    distribution ranks first is the one the teacher's costs rank first."""
+    assert rollout.costs is not None
+    obs = torch.as_tensor(rollout.obs.reshape(-1, rollout.obs.shape[-1]))
+    masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
+    best = best_pushes(rollout.costs.reshape(-1, rollout.costs.shape[-1]))
+    with torch.no_grad():
+        logits = model.policy.get_distribution(obs, action_masks=masks).distribution.logits
+    pushes = np.where(masks & is_push(masks.shape[-1]), logits.numpy(), -np.inf)
+    has = best >= 0
+    return float(np.mean(pushes[has].argmax(axis=-1) == best[has]))
 
 
 def soft_targets(costs: NDArray[np.float64], temperature: float) -> NDArray[np.float32]:
@@ -256,7 +311,11 @@ def distill(config: TrainConfig, progress: bool = True) -> MaskablePPO:
             "episodes": len(rollout.episode_seconds),
             "episode_seconds": float(np.mean(rollout.episode_seconds or [np.nan])),
         }  # fmt: skip
+        if rollout.costs is not None:
+            entry["push_agreement_before"] = push_agreement(model, rollout)
         entry |= fit(model, optimizer, rollouts, env, config, rng)
+        if rollout.costs is not None:
+            entry["push_agreement_after"] = push_agreement(model, rollout)
         entry |= {
             "agreement_after": agreement(model, rollout),
             "collect_s": collected - tick, "fit_s": time.perf_counter() - collected,

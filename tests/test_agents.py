@@ -148,6 +148,9 @@ BAD = [
     ({"distill": {"vf_coef": -1.0}}, "distill.vf_coef"),
     ({"distill": {"temperature": -0.5}}, "distill.temperature"),
     ({"distill": {"temperature": 1.0, "teacher": "mcts"}}, "distill.temperature: .*'lookahead'"),
+    ({"distill": {"push_weight": -1.0}}, "distill.push_weight"),
+    ({"distill": {"push_weight": float("nan")}}, "distill.push_weight"),
+    ({"distill": {"push_weight": 1.0, "teacher": "mcts"}}, "distill.push_weight: .*'lookahead'"),
     ({"distill": {"epochs": "4"}}, "distill.epochs"),
     ({"distill": []}, "distill: must be a table"),
     (

@@ -1,12 +1,14 @@
 """The distillation recipe (agents.distill): it runs end to end and its run evaluates; the
-labels are the teacher's decisions; soft targets follow the teacher's costs; it is
-deterministic; the value targets are the observed discounted returns; a bad [distill] key
-fails before anything trains (the keys' bounds are in tests/test_agents.py's BAD)."""
+labels are the teacher's decisions; soft targets follow the teacher's costs; the push
+ranking trains the student's choice of push where the teacher picks; it is deterministic;
+the value targets are the observed discounted returns; a bad [distill] key fails before
+anything trains (the keys' bounds are in tests/test_agents.py's BAD)."""
 
 from __future__ import annotations
 
 import json
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +24,11 @@ from agents.distill import (
     DISTILLED,
     LOG,
     Rollout,
+    agreement,
+    best_pushes,
     distill,
     fit,
+    push_agreement,
     soft_targets,
     teacher_of,
     value_targets,
@@ -97,10 +102,14 @@ def test_the_labels_are_the_teachers_decisions(tmp_path: Path) -> None:
     assert data["masks"][np.arange(192), data["labels"]].all(), "the teacher's actions are valid"
 
 
-def test_soft_targets_are_the_teachers_costs(tmp_path: Path) -> None:
+@pytest.mark.parametrize("key", ["temperature", "push_weight"])
+def test_with_costs_the_dataset_holds_the_teachers_costs(key: str, tmp_path: Path) -> None:
     config = tiny(tmp_path / "run", total_timesteps=0)
-    config.distill.temperature = 0.5
+    setattr(config.distill, key, 0.5)
     distill(config, progress=False)
+    log = json.loads((Path(config.out) / LOG).read_text())["iterations"]
+    assert all(0 <= e["push_agreement_after"] <= 1 for e in log)
+    assert all(("push_loss" in e) == (key == "push_weight") for e in log)
     data = np.load(Path(config.out) / DATASET)
     teacher = teacher_of(config)
     labels, costs = teacher.predict_with_costs(data["obs"])
@@ -157,6 +166,57 @@ def test_soft_targets_train_the_student_to_split_between_ties(
     else:
         # The one-hot label is the lower of the two, and the student learns it alone.
         assert p[0] > 0.8 and p[1] < 0.15, p
+
+
+def rollout_where_the_teacher_picks(env: Any, steps: int, rng: np.random.Generator) -> Rollout:
+    """``steps`` states of ``env``'s envs under random valid actions, where the teacher
+    chose the lowest valid pick (10 s) and the costs rank the highest valid push first
+    (12 s, the other valid actions 14 s); no value targets."""
+    rollout = rollout_with_ties(env, steps, rng)
+    m = rollout.masks
+    picks = m & (np.arange(m.shape[-1]) < m.shape[-1] // 2)
+    costs = np.where(m, 14.0, np.inf)
+    labels = np.argmax(picks, axis=-1)
+    np.put_along_axis(costs, labels[..., None], 10.0, axis=-1)
+    pushes = m & ~picks
+    last_push = m.shape[-1] - 1 - np.argmax(pushes[..., ::-1], axis=-1)
+    has_push = pushes.any(-1)
+    costs = np.where(has_push[..., None] & (np.arange(m.shape[-1]) == last_push[..., None]),
+                     12.0, costs)  # fmt: skip
+    return replace(rollout, labels=labels, costs=costs)
+
+
+def test_the_push_ranking_trains_the_students_push_where_the_teacher_picks(
+    tmp_path: Path,
+) -> None:
+    ranked, losses = {}, {}
+    for weight in (0.0, 1.0):
+        config = tiny(tmp_path / "run")
+        config.distill.push_weight = weight
+        config.distill.epochs = 60
+        model, env = build(config)
+        rng = np.random.default_rng(0)
+        rollout = rollout_where_the_teacher_picks(env, 8, rng)
+        masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
+        assert (masks[:, masks.shape[-1] // 2 :].sum(-1) >= 2).sum() >= 16, "states with 2 pushes"
+        optimizer = torch.optim.Adam(model.policy.parameters(), lr=3e-3)
+        losses[weight] = fit(model, optimizer, [rollout], env, config, rng)
+        ranked[weight] = push_agreement(model, rollout)
+        # The teacher's own choice, a pick, is learnt either way.
+        assert agreement(model, rollout) > 0.9, weight
+    assert "push_loss" not in losses[0.0] and losses[1.0]["push_loss"] < 0.3, losses
+    # Without the ranking, the pushes are ordered by whatever the picks' training left.
+    assert ranked[1.0] > 0.9 and ranked[1.0] > ranked[0.0] + 0.2, ranked
+
+
+def test_best_pushes_are_each_states_cheapest_valid_push() -> None:
+    inf = np.inf
+    costs = np.array([
+        [9.0, inf, 12.0, 11.0],  # actions 0, 1 pick, 2, 3 push
+        [9.0, 8.0, inf, inf],  # no valid push
+        [inf, inf, 7.0, 7.0],  # a tie: the lower index
+    ])  # fmt: skip
+    np.testing.assert_array_equal(best_pushes(costs), [3, -1, 2])
 
 
 def test_soft_targets_weigh_actions_by_cost() -> None:
