@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -140,18 +141,27 @@ def rollout_with_ties(env: Any, steps: int, rng: np.random.Generator) -> Rollout
     )  # fmt: skip
 
 
+def fitted(
+    tmp_path: Path, make: Callable[[Any, int, np.random.Generator], Rollout], **distill: Any
+) -> tuple[MaskablePPO, Rollout, dict[str, float]]:
+    """The tiny recipe's student, with the ``[distill]`` keys ``distill``, fitted for 60
+    epochs on ``make``'s rollout of 8 steps: the model, the rollout and the losses."""
+    config = tiny(tmp_path / "run")
+    for key, value in distill.items():
+        setattr(config.distill, key, value)
+    config.distill.epochs = 60
+    model, env = build(config)
+    rng = np.random.default_rng(0)
+    rollout = make(env, 8, rng)
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=3e-3)
+    return model, rollout, fit(model, optimizer, [rollout], env, config, rng)
+
+
 @pytest.mark.parametrize("temperature", [0.0, 0.5])
 def test_soft_targets_train_the_student_to_split_between_ties(
     temperature: float, tmp_path: Path
 ) -> None:
-    config = tiny(tmp_path / "run")
-    config.distill.temperature = temperature
-    config.distill.epochs = 60
-    model, env = build(config)
-    rng = np.random.default_rng(0)
-    rollout = rollout_with_ties(env, 8, rng)
-    optimizer = torch.optim.Adam(model.policy.parameters(), lr=3e-3)
-    fit(model, optimizer, [rollout], env, config, rng)
+    model, rollout, _ = fitted(tmp_path, rollout_with_ties, temperature=temperature)
     obs = torch.as_tensor(rollout.obs.reshape(-1, rollout.obs.shape[-1]))
     masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
     with torch.no_grad():
@@ -191,16 +201,11 @@ def test_the_push_ranking_trains_the_students_push_where_the_teacher_picks(
 ) -> None:
     ranked, losses = {}, {}
     for weight in (0.0, 1.0):
-        config = tiny(tmp_path / "run")
-        config.distill.push_weight = weight
-        config.distill.epochs = 60
-        model, env = build(config)
-        rng = np.random.default_rng(0)
-        rollout = rollout_where_the_teacher_picks(env, 8, rng)
+        model, rollout, losses[weight] = fitted(
+            tmp_path, rollout_where_the_teacher_picks, push_weight=weight
+        )
         masks = rollout.masks.reshape(-1, rollout.masks.shape[-1])
         assert (masks[:, masks.shape[-1] // 2 :].sum(-1) >= 2).sum() >= 16, "states with 2 pushes"
-        optimizer = torch.optim.Adam(model.policy.parameters(), lr=3e-3)
-        losses[weight] = fit(model, optimizer, [rollout], env, config, rng)
         ranked[weight] = push_agreement(model, rollout)
         # The teacher's own choice, a pick, is learnt either way.
         assert agreement(model, rollout) > 0.9, weight
