@@ -3,6 +3,8 @@ scenes, and single vs batched agreement."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -118,6 +120,19 @@ def test_single_and_batched_decisions_agree(policy: PlannerPolicy) -> None:
     single = [int(policy.predict(o)[0]) for o in obs]
     assert batched.dtype == np.int64 and batched.shape == (16,)
     assert batched.tolist() == single
+
+
+@pytest.mark.parametrize(
+    "policy", [GreedyPolicy(), MCTSPolicy(simulations=10)], ids=["greedy", "mcts"]
+)
+def test_a_policy_shared_between_threads_decides_as_alone(policy: PlannerPolicy) -> None:
+
+    env = gym.make(ID, n_objects=[4, 4])
+    obs = [env.reset(seed=s)[0] for s in range(12)]
+    alone = [int(policy.predict(o)[0]) for o in obs]
+    with ThreadPoolExecutor(4) as pool:
+        shared = [int(a[0]) for a in pool.map(policy.predict, obs)]
+    assert shared == alone
 
 
 def test_a_finished_table_gets_no_action_and_no_search() -> None:

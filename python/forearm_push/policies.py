@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -54,7 +55,8 @@ class PlannerPolicy:
     deterministic) -> (actions, state)``. Random choices are a pure function of ``seed`` and
     the observation, so single and batched calls agree. ``env`` (or ``config``) sets the
     slots, robot, timing and physics the planner predicts with, which must be the env's.
-    Policies pickle (as their config, kind, seed and arguments)."""
+    Policies pickle (as their config, kind, seed and arguments), and may be shared between
+    threads: their calls take turns."""
 
     kind: str = ""
 
@@ -70,6 +72,10 @@ class PlannerPolicy:
         self.seed = seed
         self._planner_args = planner_args
         self._planner = Planner(self.config, self.kind, seed, **planner_args)
+        self._obs_len: int = self._planner.obs_len
+        # The core planner is not reentrant (pyo3 would raise "Already mutably borrowed"):
+        # only the calls under this lock touch it.
+        self._lock = threading.Lock()
 
     def predict(
         self,
@@ -84,12 +90,13 @@ class PlannerPolicy:
         pixel observation raises ``TypeError`` or ``ValueError`` saying the planners need the
         state observation."""
         obs = self._state_observation(observation)
-        if obs.ndim == 1:
-            return np.asarray(self._planner.decide(obs), dtype=np.int64), state
-        return self._planner.decide_batch(obs), state
+        with self._lock:
+            if obs.ndim == 1:
+                return np.asarray(self._planner.decide(obs), dtype=np.int64), state
+            return self._planner.decide_batch(obs), state
 
     def _state_observation(self, observation: Any) -> NDArray[np.float32]:
-        name, length = type(self).__name__, self._planner.obs_len
+        name, length = type(self).__name__, self._obs_len
         if isinstance(observation, Mapping):
             raise TypeError(
                 f"{name} plans on the state observation, not a dict (keys "
@@ -110,12 +117,13 @@ class PlannerPolicy:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        del state["_planner"]
+        del state["_planner"], state["_lock"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._planner = Planner(self.config, self.kind, self.seed, **self._planner_args)
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(seed={self.seed})"
@@ -184,7 +192,8 @@ class LookaheadPolicy(PlannerPolicy):
         when dropped (never less than the chosen one's), so costs rank the actions without
         all being completion times of plans the search finished."""
         obs = self._state_observation(observation)
-        actions, costs = self._planner.decide_batch_with_costs(np.atleast_2d(obs))
+        with self._lock:
+            actions, costs = self._planner.decide_batch_with_costs(np.atleast_2d(obs))
         return (actions[0], costs[0]) if obs.ndim == 1 else (actions, costs)
 
 
