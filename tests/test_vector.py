@@ -12,6 +12,7 @@ import pytest
 from conftest import forked_exit_code
 
 import forearm_push
+from forearm_push._core import Batch
 from forearm_push.vector import INFO_KEYS, SortVectorEnv
 
 ID = forearm_push.registration.SORT_V0
@@ -168,6 +169,15 @@ def test_bad_num_envs_raise() -> None:
     for bad in (0, -2):
         with pytest.raises(ValueError, match="num_envs"):
             SortVectorEnv(bad)
+    # Negative counts and indices name themselves (pyo3's OverflowError named nothing).
+    with pytest.raises(ValueError, match=r"threads = -1 is out of range: >= 0"):
+        SortVectorEnv(2, threads=-1)
+    with pytest.raises(ValueError, match=r"n_envs = -1 is out of range: >= 0"):
+        Batch(forearm_push.Config(), -1)
+    env = SortVectorEnv(2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="env index -1 out of range"):
+        env.positions(-1)
 
 
 def test_pixel_observations_and_tiled_render() -> None:

@@ -66,6 +66,13 @@ fn dict_to_toml(key: &str, dict: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
     Ok(entries.into_iter().collect())
 }
 
+/// `value` as a count, or a `ValueError` naming `name` when it is negative (pyo3 would
+/// raise an `OverflowError` that names nothing).
+pub fn count(name: &str, value: i64) -> PyResult<usize> {
+    usize::try_from(value)
+        .map_err(|_| PyValueError::new_err(format!("{name} = {value} is out of range: >= 0")))
+}
+
 /// A joint vector of exactly 6 finite values.
 pub fn joints(name: &str, q: PyReadonlyArray1<'_, f64>) -> PyResult<[f64; 6]> {
     let q = q.as_array();

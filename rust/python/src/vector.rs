@@ -1,6 +1,7 @@
 //! `forearm_push._core.Batch`: N tasks stepped in parallel with the GIL released.
 
 use crate::config::PyConfig;
+use crate::conv::count;
 use crate::env::{model, renderer};
 use crate::errors::{guard, task_exception, Poison};
 use forearm_push_core::batch::{Autoreset, Batch, BatchError};
@@ -54,10 +55,11 @@ impl PyBatch {
     #[pyo3(signature = (config, n_envs, threads=0, autoreset="next_step"))]
     fn new(
         config: PyRef<'_, PyConfig>,
-        n_envs: usize,
-        threads: usize,
+        n_envs: i64,
+        threads: i64,
         autoreset: &str,
     ) -> PyResult<PyBatch> {
+        let (n_envs, threads) = (count("n_envs", n_envs)?, count("threads", threads)?);
         let autoreset = match autoreset {
             "next_step" => Autoreset::NextStep,
             "same_step" => Autoreset::SameStep,
@@ -136,12 +138,11 @@ impl PyBatch {
     }
 
     /// Object centres of env i, (n_i, 2).
-    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn positions<'py>(&self, py: Python<'py>, i: i64) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.poison.run(|| {
-            let task = self
-                .batch
-                .tasks()
-                .get(i)
+            let task = usize::try_from(i)
+                .ok()
+                .and_then(|i| self.batch.tasks().get(i))
                 .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
             Ok(crate::conv::points_array(py, &task.scene().positions))
         })
