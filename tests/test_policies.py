@@ -22,6 +22,7 @@ from forearm_push.policies import (
     RandomPolicy,
     TimeAwareGreedyPolicy,
 )
+from forearm_push.wrappers import ActionMaskObservation
 
 ID = forearm_push.registration.SORT_V0
 
@@ -251,6 +252,9 @@ def test_policies_say_they_need_the_state_observation(obs_mode: str) -> None:
         with pytest.raises(TypeError, match=r"not a dict.*observation\['state'\]"):
             policy.predict(obs)
         assert policy.predict(obs["state"])[0] == GreedyPolicy().predict(obs["state"])[0]
+        masked = ActionMaskObservation(gym.make(ID))
+        with pytest.raises(TypeError, match=r"not a dict.*observation\['observation'\]"):
+            GreedyPolicy().predict(masked.reset(seed=0)[0])
     for bad in (np.zeros(45, np.float32), np.zeros((2, 47)), np.array(["a"] * 46)):
         with pytest.raises(ValueError, match=r"state observation, \(46,\) or \(batch, 46\)"):
             policy.predict(bad)

@@ -98,9 +98,12 @@ class PlannerPolicy:
     def _state_observation(self, observation: Any) -> NDArray[np.float32]:
         name, length = type(self).__name__, self._obs_len
         if isinstance(observation, Mapping):
+            # A "state+pixels" env's dict holds it at "state", ActionMaskObservation's at
+            # "observation".
+            key = next((k for k in ("state", "observation") if k in observation), "state")
             raise TypeError(
                 f"{name} plans on the state observation, not a dict (keys "
-                f"{sorted(observation)}): pass observation['state'] of a 'state+pixels' env"
+                f"{sorted(observation)}): pass observation[{key!r}]"
             )
         obs = np.asarray(observation)
         if obs.dtype.kind in "fiu" and obs.ndim in (1, 2) and obs.shape[-1] == length:
