@@ -68,7 +68,7 @@ def load_config(
 def _keys_given(config: ConfigLike, entries: list[tuple[str, Any]]) -> set[str]:
     """The ``section.key`` names that ``config`` and ``entries`` (its own and the
     overrides) set: every key for a ``Config``."""
-    paper = tomllib.loads(Config.paper_toml())
+    paper = _paper()
     if isinstance(config, Config):
         return {f"{section}.{key}" for section, table in paper.items() for key in table}
     pairs = list(entries)
@@ -90,9 +90,15 @@ def _keys_given(config: ConfigLike, entries: list[tuple[str, Any]]) -> set[str]:
 
 
 @functools.cache
+def _paper() -> dict[str, Any]:
+    """The paper's config, every section and key (read, never changed)."""
+    return tomllib.loads(Config.paper_toml())
+
+
+@functools.cache
 def _config_keys() -> frozenset[str]:
     """Every name an override may use: a section, ``section.key``, or a bare key."""
-    paper = tomllib.loads(Config.paper_toml())
+    paper = _paper()
     return frozenset(paper) | {
         name
         for section, table in paper.items()
