@@ -57,6 +57,9 @@ class UR5:
     def sweep_search(
         self, candidates: NDArray[np.float64], band: float, config: Config | None = None
     ) -> list[dict[str, Any]]: ...
+    def sweep_screen(
+        self, candidates: NDArray[np.float64], scenes: int, config: Config | None = None
+    ) -> list[dict[str, int]]: ...
 
 class TaskState:
     def to_bytes(self) -> bytes: ...

@@ -4,10 +4,12 @@ objects' height band, and report what touches (docs/v1/).
 The search itself is the core's (``UR5.sweep_search``): each candidate (tool height, roll about
 the push direction, tilt below the horizontal) is scored over a grid of pushes in the
 workspace. A candidate is eligible when the timing model accepts at least
-``ELIGIBLE_FRACTION`` of the pushes the best-feasible candidate accepts; among the eligible, the
-widest median contact across the push wins, widths within ``WIDTH_TIE`` of the widest counting
-as a tie, which the most pushes with the forearm in the band break (the paper's forearm push),
-then the most feasible pushes.
+``ELIGIBLE_FRACTION`` of the pushes the best-feasible candidate accepts, and when the 3D engine,
+executing every valid push of ``SCREEN_SCENES`` reset scenes in that pose (``UR5.sweep_screen``),
+sees at most ``FAILURE_LIMIT`` of them topple or drop an object. Among the eligible, the widest
+median contact across the push wins, widths within ``WIDTH_TIE`` of the widest counting as a
+tie, which the most pushes with the forearm in the band break (the paper's forearm push), then
+the most feasible pushes.
 """
 
 from __future__ import annotations
@@ -31,6 +33,10 @@ ROLLS = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0, 180.0)
 TILTS = (-15.0, 0.0, 15.0, 30.0, 45.0, 60.0, 75.0)
 #: A candidate must be feasible for this fraction of the pushes the most feasible one is.
 ELIGIBLE_FRACTION = 0.9
+#: Reset scenes (seeds 0, 1, ...) whose valid pushes the 3D screen executes per candidate.
+SCREEN_SCENES = 10
+#: Largest fraction of a candidate's 3D pushes that may topple or drop an object.
+FAILURE_LIMIT = 0.02
 #: Median contact widths closer than this to the widest tie (m).
 WIDTH_TIE = 0.005
 #: Bins of the angle between the push and the radial direction (degrees).
@@ -90,6 +96,11 @@ def _summary(c: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _kept(c: dict[str, Any]) -> bool:
+    """Whether a screened candidate's 3D pushes pass the screen."""
+    return c.get("failure_rate") is not None and c["failure_rate"] <= FAILURE_LIMIT
+
+
 def search(config: str | None = None) -> Report:
     """Runs the search with the config's robot, timing and object height."""
     cfg = load_config(config)
@@ -106,7 +117,13 @@ def search(config: str | None = None) -> Report:
         and math.isclose(c["tilt"], t["sweep_tilt"], abs_tol=1e-12)
     )
     most = max(c["feasible"] for c in results)
-    eligible = [c for c in results if c["feasible"] >= ELIGIBLE_FRACTION * most]
+    feasible = [c for c in results if c["feasible"] >= ELIGIBLE_FRACTION * most]
+    rows = np.array([(c["push_height"], c["roll"], c["tilt"]) for c in feasible])
+    for c, screen in zip(feasible, robot.sweep_screen(rows, SCREEN_SCENES, cfg), strict=True):
+        c["screen"] = screen
+        # A pose that touches nothing has no valid push to screen, and no rate.
+        c["failure_rate"] = screen["failed"] / screen["pushes"] if screen["pushes"] else None
+    eligible = [c for c in feasible if _kept(c)]
     widest = max(c["median_width"] for c in eligible)
     tied = [c for c in eligible if c["median_width"] >= widest - WIDTH_TIE]
     chosen = max(tied, key=lambda c: (c["forearm_pushes"], c["feasible"], c["median_width"]))
@@ -119,8 +136,39 @@ def _row(name: str, c: dict[str, Any]) -> str:
         f"| {name} | {c['push_height']:.2f} | {c['roll_deg']:.0f} | {c['tilt_deg']:.0f} | "
         f"{c['feasible']}/{c['pushes']} | {c['touching']} | {100 * c['median_width']:.1f} | "
         f"{100 * c['median_depth']:.1f} | {100 * c['forearm_clearance']:.1f} | "
-        f"{c['forearm_pushes']} | {links} |"
+        f"{c['forearm_pushes']} | {_screened(c)} | {links} |"
     )
+
+
+def _screened(c: dict[str, Any]) -> str:
+    screen = c.get("screen")
+    if screen is None or c["failure_rate"] is None:
+        return "-" if screen is None else "no valid push"
+    return f"{screen['failed']}/{screen['pushes']} ({100 * c['failure_rate']:.0f} %)"
+
+
+def _by_tilt(report: Report) -> list[str]:
+    """Per tilt, the screened candidates' failure rates and their widest contact."""
+    rows = []
+    for tilt in TILTS:
+        group = [
+            c
+            for c in report.candidates
+            if "screen" in c and math.isclose(c["tilt_deg"], tilt, abs_tol=1e-9)
+        ]
+        if not group:
+            continue
+        rates = [100 * c["failure_rate"] for c in group if c["failure_rate"] is not None]
+        if not rates:
+            continue
+        kept = [c for c in group if _kept(c)]
+        widest = max((c["median_width"] for c in kept), default=math.nan)
+        forearm = max((c["forearm_pushes"] for c in kept), default=0)
+        rows.append(
+            f"| {tilt:.0f} | {len(group)} | {min(rates):.0f} | {float(np.median(rates)):.0f} | "
+            f"{max(rates):.0f} | {len(kept)} | {_cm(widest)} | {forearm} |"
+        )
+    return rows
 
 
 def _cm(metres: float) -> str:
@@ -132,6 +180,8 @@ def markdown(report: Report) -> str:
     p, c = report.paper, report.chosen
     feasible = [x for x in report.candidates if x["feasible"] > 0]
     top = sorted(feasible, key=lambda x: (-x["median_width"], -x["feasible"]))[:8]
+    # The pose with the forearm in the band most often (the chosen one may have none).
+    f = max(feasible, key=lambda x: (x["forearm_pushes"], x["median_width"]))
     lines = [
         "# The sweep pose of Sort-v1",
         "",
@@ -147,23 +197,45 @@ def markdown(report: Report) -> str:
         "slice in the band.",
         "",
         "| pose | height (m) | roll (deg) | tilt (deg) | feasible | touching | width (cm) | "
-        "depth (cm) | forearm clearance (cm) | forearm touches | links |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "depth (cm) | forearm clearance (cm) | forearm touches | 3D: toppled or fallen | links |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
         _row("paper (v0)", p),
         _row("chosen (v1)", c),
         *(_row(f"top {k + 1}", x) for k, x in enumerate(top)),
         "",
         f"Eligible: feasible for at least {ELIGIBLE_FRACTION:.0%} of the pushes the most "
-        f"feasible candidate is. Chosen: the widest median contact, widths within "
-        f"{100 * WIDTH_TIE:.1f} cm of it tied, ties to the most pushes with the forearm in the "
-        "band, then the most feasible.",
+        "feasible candidate is, and in 3D no more than "
+        f"{FAILURE_LIMIT:.0%} of its pushes topple or drop an object (3D column: every valid "
+        f"push of the reset scenes of seeds 0-{SCREEN_SCENES - 1}, each from its reset state, "
+        "executed by the arm in the 3D engine; '-': not screened, too few feasible pushes). "
+        f"Chosen: the widest median contact, widths within {100 * WIDTH_TIE:.1f} cm of it "
+        "tied, ties to the most pushes with the forearm in the band, then the most feasible.",
+        "",
+        "## The 3D screen, by tilt",
+        "",
+        "Screened candidates of each tilt (every height and roll), the percentage of their 3D "
+        "pushes that toppled or dropped an object, and of those kept the widest contact and "
+        "the most pushes with the forearm in the band:",
+        "",
+        "| tilt (deg) | screened | least (%) | median (%) | most (%) | kept | widest kept (cm) "
+        "| forearm touches, kept |",
+        "|---|---|---|---|---|---|---|---|",
+        *_by_tilt(report),
+        "",
+        "Why: a cylinder pushed above its tipping height, its radius over the table",
+        "friction (0.075 m here), tips over before it slides. The links slanted into the band",
+        "come down onto the cylinders and meet them high on their sides, and so does the",
+        "upright wrist carried above 0.07 m. The poses kept are upright (tilt 0: the wrist",
+        "cluster alone, the forearm out of the band) or so high that little of the arm",
+        "reaches the band.",
         "",
         "## When the forearm itself touches",
         "",
-        "Feasible pushes of the chosen pose, and those in which the forearm has a slice in the "
-        "band,",
-        "by the angle between the push direction and the radial direction from the base "
-        "(0: pushing away from the base):",
+        "Feasible pushes of the pose with the forearm in the band most often "
+        f"({f['push_height']:.2f} m, roll {f['roll_deg']:.0f}, tilt {f['tilt_deg']:.0f} degrees; "
+        f"the chosen pose has it in {c['forearm_pushes']}), and those in which the forearm has "
+        "a slice in the band, by the angle between the push direction and the radial direction "
+        "from the base (0: pushing away from the base):",
         "",
         "| angle (deg) | pushes | forearm touches |",
         "|---|---|---|",
@@ -172,8 +244,8 @@ def markdown(report: Report) -> str:
             for lo, hi, n, m in zip(
                 ANGLE_BINS[:-1],
                 ANGLE_BINS[1:],
-                c["pushes_per_angle_bin"],
-                c["forearm_pushes_per_angle_bin"],
+                f["pushes_per_angle_bin"],
+                f["forearm_pushes_per_angle_bin"],
                 strict=True,
             )
         ),

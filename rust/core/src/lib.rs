@@ -16,4 +16,5 @@ pub mod push_memo;
 pub mod render;
 pub mod robot;
 pub mod scene;
+pub mod sweep_screen;
 pub mod task;

@@ -7,6 +7,7 @@
 use forearm_push_core::config::ConfigError as CoreConfigError;
 use forearm_push_core::robot::timing::TimingError;
 use forearm_push_core::robot::RobotError;
+use forearm_push_core::sweep_screen::ScreenError;
 use forearm_push_core::task::{SnapshotError, TaskError};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
@@ -68,6 +69,15 @@ impl ToPyErr for RobotError {
 impl ToPyErr for TimingError {
     fn to_py(self) -> PyErr {
         ConfigError::new_err(self.to_string())
+    }
+}
+
+impl ToPyErr for ScreenError {
+    fn to_py(self) -> PyErr {
+        match self {
+            ScreenError::Timing(e) => e.to_py(),
+            ScreenError::Task(e) => e.to_py(),
+        }
     }
 }
 

@@ -9,6 +9,7 @@ use forearm_push_core::robot::sweep_search::{self, Candidate};
 use forearm_push_core::robot::timing::{ActionTiming, Infeasible, Timing};
 use forearm_push_core::robot::trajectory::Path;
 use forearm_push_core::robot::Ur5;
+use forearm_push_core::sweep_screen;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -19,6 +20,26 @@ use std::path::PathBuf;
 #[pyclass(name = "UR5", module = "forearm_push._core", frozen)]
 pub struct PyUr5 {
     timing: Timing,
+}
+
+/// Sweep-pose candidates from a finite (k, 3) array of push_height, roll, tilt rows.
+fn candidate_rows(rows: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Candidate>> {
+    let rows = rows.as_array();
+    if rows.ncols() != 3 || rows.iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "candidates must be a finite (k, 3) array of push_height, roll, tilt; got shape {:?}",
+            rows.shape()
+        )));
+    }
+    Ok(rows
+        .rows()
+        .into_iter()
+        .map(|r| Candidate {
+            push_height: r[0],
+            roll: r[1],
+            tilt: r[2],
+        })
+        .collect())
 }
 
 /// An action's timing as a dict: `feasible`, then `duration`, `segments` and `path`, or
@@ -331,27 +352,12 @@ impl PyUr5 {
         config: Option<PyRef<'_, PyConfig>>,
     ) -> PyResult<Vec<Bound<'py, PyDict>>> {
         guard(|| {
-            let rows = candidates.as_array();
-            let shape = rows.shape().to_vec();
-            if shape[1] != 3 || rows.iter().any(|v| !v.is_finite()) {
-                return Err(PyValueError::new_err(format!(
-                    "candidates must be a finite (k, 3) array of push_height, roll, tilt; got                      shape {shape:?}"
-                )));
-            }
+            let cands = candidate_rows(&candidates)?;
             if !(band.is_finite() && band > 0.0) {
                 return Err(PyValueError::new_err(format!(
                     "band = {band} must be positive and finite"
                 )));
             }
-            let cands: Vec<Candidate> = rows
-                .rows()
-                .into_iter()
-                .map(|r| Candidate {
-                    push_height: r[0],
-                    roll: r[1],
-                    tilt: r[2],
-                })
-                .collect();
             let cfg = config.map(|c| c.inner.clone()).unwrap_or_default();
             let pushes = sweep_search::representative_pushes(&cfg);
             let robot = self.timing.robot();
@@ -399,6 +405,40 @@ impl PyUr5 {
                         })
                         .collect::<PyResult<_>>()?;
                     d.set_item("branches", rows)?;
+                    Ok(d)
+                })
+                .collect()
+        })
+    }
+
+    /// The sweep-pose search's 3D screen: each candidate's valid pushes (push.model "arm")
+    /// on the reset scenes of seeds 0..scenes of `config`, executed by this UR5 in the 3D
+    /// engine. One dict per candidate: 'pushes', and of them 'toppled', 'fallen' and 'failed'
+    /// (toppled or fallen).
+    #[pyo3(signature = (candidates, scenes, config=None))]
+    fn sweep_screen<'py>(
+        &self,
+        py: Python<'py>,
+        candidates: PyReadonlyArray2<'py, f64>,
+        scenes: i64,
+        config: Option<PyRef<'_, PyConfig>>,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        guard(|| {
+            let cands = candidate_rows(&candidates)?;
+            let scenes = conv::count("scenes", scenes)? as u64;
+            let cfg = config.map(|c| c.inner.clone()).unwrap_or_default();
+            let robot = self.timing.robot();
+            let screens = py
+                .detach(|| sweep_screen::screen(&cfg, robot, &cands, scenes))
+                .map_err(ToPyErr::to_py)?;
+            screens
+                .iter()
+                .map(|s| {
+                    let d = PyDict::new(py);
+                    d.set_item("pushes", s.pushes)?;
+                    d.set_item("toppled", s.toppled)?;
+                    d.set_item("fallen", s.fallen)?;
+                    d.set_item("failed", s.failed)?;
                     Ok(d)
                 })
                 .collect()
