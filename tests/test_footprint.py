@@ -11,7 +11,6 @@ from numpy.typing import NDArray
 
 from forearm_push import load_config
 from forearm_push._core import UR5
-from forearm_push.registration import V1_OVERRIDES
 
 BAND = 0.10
 #: The core inscribes a 24-gon in each cylinder's section: at most r (1 - cos(pi / 24)),
@@ -105,10 +104,16 @@ def sweep_states(ur5: UR5) -> list[NDArray[np.float64]]:
     return states
 
 
-@pytest.mark.parametrize("overrides", [{}, V1_OVERRIDES], ids=["paper_pose", "v1_pose"])
+#: A pose that slants the forearm into the band (tool 0.03 m up, rolled -135 and tilted 60
+#: degrees): Sort-v1's first pose, which the 3D screen dropped, and still a config.
+SLANTED = {"push_height": 0.03, "sweep_roll": -2.356194490192345, "sweep_tilt": 1.0471975511965976}
+
+
+@pytest.mark.parametrize("overrides", [{}, SLANTED], ids=["paper_pose", "slanted_pose"])
 def test_the_footprint_is_the_band_clipped_projection_of_the_shapes(overrides: dict) -> None:
-    ur5 = UR5(load_config(**{k: v for k, v in overrides.items() if k != "push.model"}))
+    ur5 = UR5(load_config(**overrides))
     checked = 0
+    links = set()
     for q in sweep_states(ur5):
         slices = {s["shape"]: s for s in ur5.footprint(q, BAND)}
         for k, shape in enumerate(ur5.collision_shapes(q)):
@@ -131,7 +136,9 @@ def test_the_footprint_is_the_band_clipped_projection_of_the_shapes(overrides: d
             assert max(outside(core, p) for p in ours) < TOLERANCE
             assert max(outside(ours, p) for p in core) < TOLERANCE
             checked += 1
+            links.add(shape["link"])
     assert checked >= 8, checked
+    assert ("forearm_link" in links) == bool(overrides), links
 
 
 def test_bad_band_raises() -> None:

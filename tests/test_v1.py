@@ -16,6 +16,7 @@ from forearm_push._core import SortCore
 from forearm_push.cli import main
 from forearm_push.config import config_dict
 from forearm_push.registration import SORT_V0, SORT_V1, V1_OVERRIDES
+from forearm_push.sweep_pose import FAILURE_LIMIT, WIDTH_TIE
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,21 +34,22 @@ def test_configs_v1_toml_holds_the_registered_overrides() -> None:
 def test_a_config_or_an_override_wins_over_sort_v1s_defaults(tmp_path: Path) -> None:
     mine = tmp_path / "my.toml"
     mine.write_text("[timing]\npush_height = 0.05\n")
-    tilt = V1_OVERRIDES["timing.sweep_tilt"]
     for config in (mine, str(mine), {"timing": {"push_height": 0.05}},
                    {"timing.push_height": 0.05}):  # fmt: skip
-        timing = config_dict(gym.make(SORT_V1, config=config).unwrapped.config)["timing"]
-        assert (timing["push_height"], timing["sweep_tilt"]) == (0.05, tilt), config
+        cfg = config_dict(gym.make(SORT_V1, config=config).unwrapped.config)
+        assert (cfg["timing"]["push_height"], cfg["push"]["model"]) == (0.05, "arm"), config
     for made in (
         gym.make(SORT_V1, push_height=0.05).unwrapped,
         gym.make_vec(SORT_V1, 2, vectorization_mode="vector_entry_point", push_height=0.05),
     ):
-        timing = config_dict(made.config)["timing"]
-        assert (timing["push_height"], timing["sweep_tilt"]) == (0.05, tilt)
-    vec = gym.make_vec(SORT_V1, 2, vectorization_mode="vector_entry_point",
-                       config={"push": {"model": "paper"}})  # fmt: skip
-    cfg = config_dict(vec.config)
-    assert cfg["push"]["model"] == "paper" and cfg["timing"]["sweep_tilt"] == tilt
+        cfg = config_dict(made.config)
+        assert (cfg["timing"]["push_height"], cfg["push"]["model"]) == (0.05, "arm")
+    for config in ({"push": {"model": "paper"}}, {"push.model": "paper"}):
+        vec = gym.make_vec(SORT_V1, 2, vectorization_mode="vector_entry_point", config=config)
+        assert config_dict(vec.config)["push"]["model"] == "paper"
+    assert config_dict(gym.make(SORT_V1, model="paper").unwrapped.config)["push"]["model"] == (
+        "paper"
+    )
     # A Config holds every key: it is taken as it is.
     paper = config_dict(gym.make(SORT_V1, config=load_config()).unwrapped.config)
     assert paper == config_dict(load_config())
@@ -85,12 +87,23 @@ def test_sweep_pose_command_writes_its_report(tmp_path: Path) -> None:
     report = json.loads((tmp_path / "sweep_pose.json").read_text())
     chosen, paper = report["chosen"], report["paper"]
     assert (paper["roll"], paper["tilt"], paper["push_height"]) == (0.0, 0.0, 0.07)
-    assert chosen["push_height"] == V1_OVERRIDES["timing.push_height"]
-    assert math.isclose(chosen["roll"], V1_OVERRIDES["timing.sweep_roll"])
-    assert math.isclose(chosen["tilt"], V1_OVERRIDES["timing.sweep_tilt"])
-    # The paper's pose puts only the wrist cluster in the band; the chosen one the forearm too.
+    timing = config_dict(gym.make(SORT_V1).unwrapped.config)["timing"]
+    assert chosen["push_height"] == timing["push_height"]
+    assert math.isclose(chosen["roll"], timing["sweep_roll"], abs_tol=1e-12)
+    assert math.isclose(chosen["tilt"], timing["sweep_tilt"], abs_tol=1e-12)
+    # The paper's pose puts only the wrist cluster in the band.
     assert paper["forearm_pushes"] == 0 and "forearm_link" not in paper["links"]
-    assert chosen["forearm_pushes"] > 0 and chosen["median_width"] > paper["median_width"]
+    # The 3D screen: every pose that puts more of the arm into the band than the chosen one
+    # tips cylinders over (or drops them) in more of its pushes than the limit allows, the
+    # slanted forearm poses in a fifth of them or more; the chosen pose does not.
+    screened = [c for c in report["candidates"] if "screen" in c]
+    assert len(screened) > 100
+    wider = [c for c in screened if c["median_width"] > chosen["median_width"] + WIDTH_TIE]
+    assert wider and all(c["screen"]["pushes"] >= 20 for c in wider)
+    assert all(c["failure_rate"] > FAILURE_LIMIT for c in wider)
+    forearm = [c for c in screened if c["forearm_pushes"] >= 100]
+    assert forearm and all(c["failure_rate"] >= 0.2 for c in forearm)
+    assert chosen["failure_rate"] <= FAILURE_LIMIT and chosen["screen"]["pushes"] >= 20
     assert (tmp_path / "sweep_pose.md").read_text().startswith("# The sweep pose of Sort-v1")
     committed = json.loads((ROOT / "docs" / "v1" / "sweep_pose.json").read_text())
     assert committed == report

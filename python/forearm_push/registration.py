@@ -11,14 +11,11 @@ SORT_V0 = "forearm_push/Sort-v0"
 SORT_V1 = "forearm_push/Sort-v1"
 
 #: What Sort-v1 changes from the paper's config (configs/v1.toml holds the same keys): the
-#: arm's own footprint as the pusher, in the sweep pose `forearm-push sweep-pose` chose
-#: (docs/v1/sweep_pose.md). They are the id's ``defaults``: a config or an override that
-#: sets one of these keys wins.
+#: arm's own footprint as the pusher. The sweep pose `forearm-push sweep-pose` chose is the
+#: paper's (docs/v1/sweep_pose.md), so no timing key changes. They are the id's
+#: ``defaults``: a config or an override that sets one of these keys wins.
 V1_OVERRIDES: dict[str, Any] = {
     "push.model": "arm",
-    "timing.push_height": 0.03,
-    "timing.sweep_roll": -2.356194490192345,  # -135 degrees
-    "timing.sweep_tilt": 1.0471975511965976,  # 60 degrees
 }
 
 

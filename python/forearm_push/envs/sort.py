@@ -178,10 +178,10 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     ``[0, scene.object_height]``, projected onto the table at the configuration of the
     IK-tracked sweep at that instant, one rapier2d body per link slice. The back-off and its
     1.25x clearance check, the sweep's end, the masks, ``predict()`` and the planners use
-    that footprint. v1 sweeps in the pose ``forearm-push sweep-pose`` chose (tool 0.03 m
-    above the table, rolled -135 degrees about the push direction and tilted 60 degrees
-    down: ``timing.push_height``, ``timing.sweep_roll``, ``timing.sweep_tilt``), which
-    brings the forearm into the band; the paper's pose puts only the wrist there. Both ids
+    that footprint. v1 sweeps in the pose ``forearm-push sweep-pose`` chose, which is the
+    paper's (tool 0.07 m above the table, tool z along the push, tool x down): the poses
+    that slant the forearm into the band tip the cylinders over in 3D, so the wrist cluster
+    (``wrist_2_link``, ``wrist_3_link``) is what pushes. Both ids
     take the same arguments; ``forearm_push.registration.V1_OVERRIDES`` (and
     ``configs/v1.toml``) are what v1 changes, registered as its ``defaults``: a ``config``
     or an override that sets one of those keys wins.
@@ -192,6 +192,11 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
       against the table and the base with the arm's URDF shapes.
     * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose; its
       pushes are planned on the IK branch their timed sweep executes.
+    * v1: The sweep pose is the paper's: the search now screens poses in 3D and drops those
+      whose pushes topple objects. It was tool 0.03 m up, rolled -135 and tilted 60 degrees
+      (``timing.push_height = 0.03``, ``timing.sweep_roll = -2.356194490192345``,
+      ``timing.sweep_tilt = 1.0471975511965976`` restore it), which put the forearm in the
+      band and tipped cylinders over in about half of its 3D pushes.
     * Both, ``execution="3d"`` only: the cylinders' edges rounded by 2 mm
       (``physics3d.edge_rounding = 0`` restores sharp ones) and far contact pairs skipped,
       for speed; 3D outcomes changed (2D unchanged).

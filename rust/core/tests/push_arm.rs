@@ -1,17 +1,14 @@
 //! The v1 push (`push.model = "arm"`): the pusher is the arm's band-clipped footprint along
-//! its IK-tracked sweep, measured against v0's bars (`push_physics.rs`): overlap with the
-//! pusher under 1 mm, final positions within 2 mm (mean) of the same push at a 10x finer
-//! step, the median and the pushed object's median tight. Run with `--nocapture` to see the
-//! distributions.
+//! its IK-tracked sweep, held to v0's bars (`push_physics.rs`): overlap with the pusher under
+//! 1 mm, final positions within 2 mm (mean) of the same push at a 10x finer step, the median
+//! and the pushed object's median tight. Run with `--nocapture` to see the distributions.
 //!
-//! What v1 does not meet, measured on the reset states of seeds 0..30 (80 pushes): the mean
-//! against the finer step is 3.1 mm (p90 8 mm, max 69 mm; v0 on the same kind of pushes:
-//! 1.2 mm), and the deepest overlap of a push with a link has a median of 1.4 mm (p90 10 mm,
-//! max 20 mm, over 237 pushes of seeds 0..40; v0 stays under 0.6 mm). The overlap
-//! persists over many steps, at the finer step too: the links move relative to each other
-//! as the joints turn along the sweep (the wrist cluster against the forearm), so an object
-//! between two slices is squeezed, which in 3D would lift or tip it and in 2D has nowhere to
-//! go. The tests below assert what holds: the medians, and the typical push's overlap.
+//! In v1's pose (the paper's: the wrist cluster pushes) they hold: a mean of 1.9 mm against
+//! the finer step (80 pushes of the reset states of seeds 0..30) and a deepest overlap of
+//! 0.8 mm at most (238 pushes of seeds 0..40). The slanted pose v1 had before the sweep-pose
+//! search screened in 3D (tool 0.03 m up, the forearm in the band) missed both: a mean of
+//! 3.1 mm and a median overlap of 1.4 mm, as the links turning relative to each other along
+//! the sweep squeezed the objects caught between their slices.
 
 use forearm_push_core::config::{Config, PushModel};
 use forearm_push_core::footprint::Footprint;
@@ -114,7 +111,7 @@ fn arm_pushes_exist_and_the_pushed_object_moves() {
 }
 
 #[test]
-fn the_typical_arm_push_overlaps_its_objects_by_under_two_millimetres() {
+fn no_object_overlaps_the_arm_by_more_than_a_millimetre() {
     let m = model(arm_config());
     let mut sim = PushSim::new(&m.config);
     let mut out = Vec::new();
@@ -132,8 +129,7 @@ fn the_typical_arm_push_overlaps_its_objects_by_under_two_millimetres() {
         quantile(&mut depths, 0.9) * 1e3,
         quantile(&mut depths, 1.0) * 1e3,
     );
-    // v0's 1 mm bar is not met (median 1.4 mm): see the module docs.
-    assert!(quantile(&mut depths, 0.5) < 2e-3);
+    assert!(quantile(&mut depths, 1.0) < 1e-3);
 }
 
 /// As v0's `final_positions_match_a_ten_times_finer_step`, with the arm's footprint.
@@ -153,8 +149,7 @@ fn arm_final_positions_match_a_ten_times_finer_step() {
     }
     let mean = errors.mean();
     println!("arm: {}", errors.summary());
-    // v0's mean bar (2 mm) is not met: see the module docs.
-    assert!(mean < 5e-3, "mean error {} mm", mean * 1e3);
+    assert!(mean < 2e-3, "mean error {} mm", mean * 1e3);
     assert!(quantile(&mut errors.all, 0.5) < 1e-3);
     assert!(quantile(&mut errors.pushed, 0.5) < 1.5e-3);
 }
