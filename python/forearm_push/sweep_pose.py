@@ -9,7 +9,7 @@ executing every valid push of ``SCREEN_SCENES`` reset scenes in that pose (``UR5
 sees at most ``FAILURE_LIMIT`` of them topple or drop an object. Among the eligible, the widest
 median contact across the push wins, widths within ``WIDTH_TIE`` of the widest counting as a
 tie, which the most pushes with the forearm in the band break (the paper's forearm push), then
-the most feasible pushes.
+the most feasible pushes, then the config's own pose.
 """
 
 from __future__ import annotations
@@ -126,7 +126,8 @@ def search(config: str | None = None) -> Report:
     eligible = [c for c in feasible if _kept(c)]
     widest = max(c["median_width"] for c in eligible)
     tied = [c for c in eligible if c["median_width"] >= widest - WIDTH_TIE]
-    chosen = max(tied, key=lambda c: (c["forearm_pushes"], c["feasible"], c["median_width"]))
+    # Last, the config's own pose: the tied widths differ in their rounding alone.
+    chosen = max(tied, key=lambda c: (c["forearm_pushes"], c["feasible"], c is paper))
     return Report(band=band, candidates=results, paper=paper, chosen=chosen)
 
 
@@ -209,7 +210,8 @@ def markdown(report: Report) -> str:
         f"push of the reset scenes of seeds 0-{SCREEN_SCENES - 1}, each from its reset state, "
         "executed by the arm in the 3D engine; '-': not screened, too few feasible pushes). "
         f"Chosen: the widest median contact, widths within {100 * WIDTH_TIE:.1f} cm of it "
-        "tied, ties to the most pushes with the forearm in the band, then the most feasible.",
+        "tied, ties to the most pushes with the forearm in the band, then the most feasible, "
+        "then the config's own pose.",
         "",
         "## The 3D screen, by tilt",
         "",
