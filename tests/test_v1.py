@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from forearm_push import ConfigError, load_config
-from forearm_push._core import SortCore
+from forearm_push._core import UR5, SortCore
 from forearm_push.cli import main
 from forearm_push.config import config_dict
 from forearm_push.registration import SORT_V0, SORT_V1, V1_OVERRIDES
@@ -93,8 +93,8 @@ def test_sweep_pose_command_writes_its_report(tmp_path: Path) -> None:
     assert math.isclose(chosen["tilt"], timing["sweep_tilt"], abs_tol=1e-12)
     # The paper's pose puts only the wrist cluster in the band.
     assert paper["forearm_pushes"] == 0 and "forearm_link" not in paper["links"]
-    # The 3D screen: every pose that puts more of the arm into the band than the chosen one
-    # tips cylinders over (or drops them) in more of its pushes than the limit allows, the
+    # The 3D screen: every pose wider than the chosen one by more than the tie tips cylinders
+    # over (or drops them) in more of its pushes than the limit allows, the
     # slanted forearm poses in a fifth of them or more; the chosen pose does not.
     screened = [c for c in report["candidates"] if "screen" in c]
     assert len(screened) > 100
@@ -107,3 +107,21 @@ def test_sweep_pose_command_writes_its_report(tmp_path: Path) -> None:
     assert (tmp_path / "sweep_pose.md").read_text().startswith("# The sweep pose of Sort-v1")
     committed = json.loads((ROOT / "docs" / "v1" / "sweep_pose.json").read_text())
     assert committed == report
+
+
+def test_the_sweep_screen_counts_3d_pushes_and_refuses_bad_input() -> None:
+    cfg = load_config()
+    ur5 = UR5(cfg)
+    upright = np.array([[0.07, 0.0, 0.0]])
+    (screen,) = ur5.sweep_screen(upright, 1, cfg)
+    assert screen["pushes"] > 0 and screen["failed"] == screen["toppled"] == 0
+    assert screen["failure_rate"] == 0.0
+    assert ur5.sweep_screen(upright, 0, cfg) == [
+        {"pushes": 0, "toppled": 0, "fallen": 0, "failed": 0, "failure_rate": None}
+    ]
+    with pytest.raises(ValueError, match="scenes = -1"):
+        ur5.sweep_screen(upright, -1, cfg)
+    with pytest.raises(ValueError, match=r"candidates must be a finite \(k, 3\) array.*\[1, 2\]"):
+        ur5.sweep_screen(np.zeros((1, 2)), 1, cfg)
+    with pytest.raises(ValueError, match="candidates must be a finite"):
+        ur5.sweep_screen(np.array([[0.07, math.nan, 0.0]]), 1, cfg)

@@ -380,7 +380,7 @@ def parser() -> Parser:
     p_sweep = command(
         "sweep-pose",
         "search the sweep pose (tool height, roll, tilt) that puts the most of the arm into "
-        "the object band, and report which links touch",
+        "the object band without tipping the objects in 3D, and report which links touch",
     )
     p_sweep.add_argument("--out", default="docs/v1", help="output folder")
     p_sweep.add_argument("--config", type=_existing_file, default=None, help=CONFIG_HELP)

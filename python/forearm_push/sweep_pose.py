@@ -1,5 +1,5 @@
 """``forearm-push sweep-pose``: search the sweep pose that puts the most of the arm into the
-objects' height band, and report what touches (docs/v1/).
+objects' height band without tipping them over in 3D, and report what touches (docs/v1/).
 
 The search itself is the core's (``UR5.sweep_search``): each candidate (tool height, roll about
 the push direction, tilt below the horizontal) is scored over a grid of pushes in the
@@ -48,6 +48,8 @@ class Report:
     """The search's results: every candidate, the paper's pose and the chosen one."""
 
     band: float
+    #: The objects' tipping height: their radius over the table friction (m).
+    tipping_height: float
     candidates: list[dict[str, Any]]
     paper: dict[str, Any]
     chosen: dict[str, Any]
@@ -102,7 +104,8 @@ def _kept(c: dict[str, Any]) -> bool:
 
 
 def search(config: str | None = None) -> Report:
-    """Runs the search with the config's robot, timing and object height."""
+    """Runs the search with the config's robot, timing and object height, and the screen
+    with its scene and physics."""
     cfg = load_config(config)
     settings = config_dict(cfg)
     band = float(settings["scene"]["object_height"])
@@ -120,15 +123,16 @@ def search(config: str | None = None) -> Report:
     feasible = [c for c in results if c["feasible"] >= ELIGIBLE_FRACTION * most]
     rows = np.array([(c["push_height"], c["roll"], c["tilt"]) for c in feasible])
     for c, screen in zip(feasible, robot.sweep_screen(rows, SCREEN_SCENES, cfg), strict=True):
+        # A pose that touches nothing has no valid push to screen, and no rate (None).
+        c["failure_rate"] = screen.pop("failure_rate")
         c["screen"] = screen
-        # A pose that touches nothing has no valid push to screen, and no rate.
-        c["failure_rate"] = screen["failed"] / screen["pushes"] if screen["pushes"] else None
     eligible = [c for c in feasible if _kept(c)]
     widest = max(c["median_width"] for c in eligible)
     tied = [c for c in eligible if c["median_width"] >= widest - WIDTH_TIE]
-    # Last, the config's own pose: the tied widths differ in their rounding alone.
+    # Last, the config's own pose, so a tie of equal widths does not end on their rounding.
     chosen = max(tied, key=lambda c: (c["forearm_pushes"], c["feasible"], c is paper))
-    return Report(band=band, candidates=results, paper=paper, chosen=chosen)
+    tipping = settings["scene"]["object_radius"] / settings["physics"]["table_friction"]
+    return Report(band=band, tipping_height=tipping, candidates=results, paper=paper, chosen=chosen)
 
 
 def _row(name: str, c: dict[str, Any]) -> str:
@@ -225,11 +229,8 @@ def markdown(report: Report) -> str:
         *_by_tilt(report),
         "",
         "Why: a cylinder pushed above its tipping height, its radius over the table",
-        "friction (0.075 m here), tips over before it slides. The links slanted into the band",
-        "come down onto the cylinders and meet them high on their sides, and so does the",
-        "upright wrist carried above 0.07 m. The poses kept are upright (tilt 0: the wrist",
-        "cluster alone, the forearm out of the band) or so high that little of the arm",
-        "reaches the band.",
+        f"friction ({report.tipping_height:.3f} m here), tips over before it slides, and the "
+        "links slanted into the band meet the cylinders high on their sides.",
         "",
         "## When the forearm itself touches",
         "",

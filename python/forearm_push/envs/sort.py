@@ -192,8 +192,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
       against the table and the base with the arm's URDF shapes.
     * v1: The arm's band-clipped footprint as the pusher, in the searched sweep pose; its
       pushes are planned on the IK branch their timed sweep executes.
-    * v1: The sweep pose is the paper's: the search now screens poses in 3D and drops those
-      whose pushes topple objects. It was tool 0.03 m up, rolled -135 and tilted 60 degrees
+    * v1: Redefined: the sweep pose is the paper's, since the search now screens poses in 3D
+      and drops those whose pushes topple objects, so v1's earlier results and agents do not
+      reproduce under this id. It was tool 0.03 m up, rolled -135 and tilted 60 degrees
       (``timing.push_height = 0.03``, ``timing.sweep_roll = -2.356194490192345``,
       ``timing.sweep_tilt = 1.0471975511965976`` restore it), which put the forearm in the
       band and tipped cylinders over in about half of its 3D pushes.

@@ -31,13 +31,10 @@ pub struct Screen {
 }
 
 impl Screen {
-    /// The fraction of the pushes that toppled or dropped an object (0 with no push).
-    pub fn failure_rate(&self) -> f64 {
-        if self.pushes == 0 {
-            0.0
-        } else {
-            self.failed as f64 / self.pushes as f64
-        }
+    /// The fraction of the pushes that toppled or dropped an object; `None` with no push
+    /// (a pose that touches nothing has no valid push to judge it by).
+    pub fn failure_rate(&self) -> Option<f64> {
+        (self.pushes > 0).then(|| self.failed as f64 / self.pushes as f64)
     }
 }
 
@@ -53,7 +50,7 @@ pub enum ScreenError {
 }
 
 /// Screens every candidate (in parallel; the order of `candidates` is kept) on the reset
-/// scenes of seeds `0..scenes` of `config`, with `config`'s robot, scene and physics.
+/// scenes of seeds `0..scenes` of `config`, with `robot` and `config`'s scene and physics.
 pub fn screen(
     config: &Config,
     robot: &Ur5,
@@ -124,7 +121,7 @@ mod tests {
             tilt: 0.0,
         });
         assert!(upright.pushes >= 8, "{upright:?}");
-        assert_eq!(upright.failed, 0, "{upright:?}");
+        assert_eq!(upright.failure_rate(), Some(0.0), "{upright:?}");
         // Tool 3 cm up, rolled -135 and tilted 60 degrees: the forearm in the band.
         let slanted = screened(Candidate {
             push_height: 0.03,
@@ -132,7 +129,7 @@ mod tests {
             tilt: 60f64.to_radians(),
         });
         assert!(slanted.pushes >= 8, "{slanted:?}");
-        assert!(slanted.failure_rate() > 0.2, "{slanted:?}");
-        assert!(slanted.failed <= slanted.toppled + slanted.fallen);
+        assert!(slanted.failure_rate() > Some(0.2), "{slanted:?}");
+        assert!(slanted.toppled > 0, "{slanted:?}");
     }
 }

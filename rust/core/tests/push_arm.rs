@@ -171,8 +171,8 @@ fn arm_pushes_are_deterministic_on_a_reused_simulator() {
 /// push's timed sweep, the footprint of the configuration there, scaled by the clearance
 /// factor about its centre, overlaps no object and not the base (the plan's start rule,
 /// recomputed from the executed trajectory). Planned on the IK branch nearest home alone,
-/// about a quarter of these sweeps started on another branch, whose footprint the plan had
-/// never checked.
+/// about a quarter of the sweeps of the slanted pose v1 had before started on another
+/// branch, whose footprint the plan had never checked.
 #[test]
 fn the_executed_arm_clears_the_objects_at_the_start_of_its_sweep() {
     let config = arm_config();

@@ -414,7 +414,7 @@ impl PyUr5 {
     /// The sweep-pose search's 3D screen: each candidate's valid pushes (push.model "arm")
     /// on the reset scenes of seeds 0..scenes of `config`, executed by this UR5 in the 3D
     /// engine. One dict per candidate: 'pushes', and of them 'toppled', 'fallen' and 'failed'
-    /// (toppled or fallen).
+    /// (toppled or fallen), and 'failure_rate' (failed / pushes; None with no push).
     #[pyo3(signature = (candidates, scenes, config=None))]
     fn sweep_screen<'py>(
         &self,
@@ -439,6 +439,7 @@ impl PyUr5 {
                     d.set_item("toppled", s.toppled)?;
                     d.set_item("fallen", s.fallen)?;
                     d.set_item("failed", s.failed)?;
+                    d.set_item("failure_rate", s.failure_rate())?;
                     Ok(d)
                 })
                 .collect()
