@@ -412,7 +412,7 @@ impl PyUr5 {
     }
 
     /// The sweep-pose search's 3D screen: each candidate's valid pushes (push.model "arm")
-    /// on the reset scenes of seeds 0..scenes of `config`, executed by this UR5 in the 3D
+    /// on the reset scenes of seeds 0..scenes of config, executed by this UR5 in the 3D
     /// engine. One dict per candidate: 'pushes', and of them 'toppled', 'fallen' and 'failed'
     /// (toppled or fallen), and 'failure_rate' (failed / pushes; None with no push).
     #[pyo3(signature = (candidates, scenes, config=None))]
