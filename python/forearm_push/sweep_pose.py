@@ -147,8 +147,10 @@ def _row(name: str, c: dict[str, Any]) -> str:
 
 def _screened(c: dict[str, Any]) -> str:
     screen = c.get("screen")
-    if screen is None or c["failure_rate"] is None:
-        return "-" if screen is None else "no valid push"
+    if screen is None:
+        return "-"
+    if c["failure_rate"] is None:
+        return "no valid push"
     return f"{screen['failed']}/{screen['pushes']} ({100 * c['failure_rate']:.0f} %)"
 
 
@@ -161,8 +163,6 @@ def _by_tilt(report: Report) -> list[str]:
             for c in report.candidates
             if "screen" in c and math.isclose(c["tilt_deg"], tilt, abs_tol=1e-9)
         ]
-        if not group:
-            continue
         rates = [100 * c["failure_rate"] for c in group if c["failure_rate"] is not None]
         if not rates:
             continue
