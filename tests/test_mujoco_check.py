@@ -114,9 +114,9 @@ def test_trajectory_rejects_invalid_actions_and_steps() -> None:
 
 
 def test_trajectory_samples_are_the_3d_engines_steps() -> None:
-    core, _ = _core()
+    core, config = _core()
     action = _valid(core, "push")[0]
-    dt = 0.02  # physics3d.time_step
+    dt = config_dict(config)["physics3d"]["time_step"]
     traj = core.trajectory(action)
     assert len(traj["times"]) == int(np.ceil(traj["duration"] / dt)) + 1
     fine = core.trajectory(action, 0.002)

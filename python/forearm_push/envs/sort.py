@@ -201,6 +201,9 @@ class ForearmPushSortEnv(gym.Env[ObsType, np.int64]):
     * Both, ``execution="3d"`` only: the cylinders' edges rounded by 2 mm
       (``physics3d.edge_rounding = 0`` restores sharp ones) and far contact pairs skipped,
       for speed; 3D outcomes changed (2D unchanged).
+    * Both, ``execution="3d"`` only: a 0.05 s step with 10 solver substeps (it was 0.02 s
+      with 4; ``physics3d.time_step = 0.02`` and ``physics3d.solver_substeps = 4`` restore
+      it), for speed; 3D outcomes changed (2D unchanged).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 12}  # noqa: RUF012
