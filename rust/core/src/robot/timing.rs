@@ -955,7 +955,7 @@ mod tests {
     fn samples_cover_the_action_at_the_engines_steps() {
         let m = model();
         let push = m.push([-0.45, 0.10], [-0.30, -0.05]).unwrap();
-        let dt = 0.02;
+        let dt = Config::default().physics3d.time_step;
         let (times, q) = push.sample(dt).unwrap();
         let steps = push.steps(dt);
         assert_eq!((times.len(), q.len()), (steps + 1, steps + 1));
