@@ -44,9 +44,10 @@
 //! # No tunnelling
 //!
 //! rapier's CCD does not sweep kinematic bodies, so a step is split into substeps whenever
-//! a shape would travel (its centre's displacement plus its rotation times its bounding
-//! radius) more than half of the object radius plus the shape's smallest half extent: a
-//! link cannot jump over an object within a substep.
+//! a shape (or the carried object) would travel (its centre's displacement plus its
+//! rotation times its bounding radius) more than half of the object radius plus its own
+//! smallest half extent: neither a link nor a carried object can jump over an object within
+//! a substep.
 //!
 //! # Determinism
 //!
@@ -137,9 +138,9 @@ pub struct Report {
     pub steps: usize,
     /// Steps of the trajectory passed over without physics.
     pub skipped: usize,
-    /// The largest travel of an arm shape in one simulated substep, as a fraction of its
-    /// allowance (half of the object radius plus the shape's smallest half extent): at most 1
-    /// (unless a step needed more than 64 substeps).
+    /// The largest travel of an arm shape (or the carried object) in one simulated substep,
+    /// as a fraction of its allowance (half of the object radius plus its own smallest half
+    /// extent): at most 1 (unless a step needed more than 64 substeps).
     pub max_travel: f64,
     /// The deepest overlap rapier reported between an arm shape and an object (m).
     pub max_penetration: f64,
@@ -487,7 +488,7 @@ impl Spatial {
                 self.place_arm(&now, grip, true);
                 stale = false;
             }
-            let substeps = self.substeps(&now, &next);
+            let substeps = self.substeps(&now, &next, grip);
             self.world.integration_parameters.dt = (self.dt / substeps as f64) as f32;
             let mut prev = now.clone();
             for s in 1..=substeps {
@@ -496,7 +497,7 @@ impl Spatial {
                 } else {
                     interpolate(&now, &next, s as f64 / substeps as f64)
                 };
-                report.max_travel = report.max_travel.max(self.travel(&prev, &target));
+                report.max_travel = report.max_travel.max(self.travel(&prev, &target, grip));
                 self.place_arm(&target, grip, false);
                 self.world.step_with_events(&far, &());
                 report.steps += 1;
@@ -743,20 +744,30 @@ impl Spatial {
             .any(|i| !self.out[i] && grip.is_none_or(|g| g.object != i) && self.sweep_near(arm, i))
     }
 
-    /// How far arm shapes travel from `a` to `b`, as a fraction of each one's allowance, the
-    /// largest over shapes.
-    fn travel(&self, a: &ArmPose, b: &ArmPose) -> f64 {
+    /// How far arm shapes (and the object `grip` carries) travel from `a` to `b`, as a
+    /// fraction of each one's allowance, the largest over them.
+    fn travel(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> f64 {
+        let carried = grip.map_or(0.0, |g| {
+            let bound = libm::hypot(self.radius, self.half_height);
+            shape_travel(&(a.tool * g.offset), &(b.tool * g.offset), bound) / self.carried_travel()
+        });
         self.shapes
             .iter()
             .enumerate()
             .map(|(k, s)| shape_travel(&a.shapes[k], &b.shapes[k], s.bound) / s.max_travel)
-            .fold(0.0, f64::max)
+            .fold(carried, f64::max)
     }
 
-    /// Substeps the step from `a` to `b` needs so that no shape travels more than its
-    /// allowance within one.
-    fn substeps(&self, a: &ArmPose, b: &ArmPose) -> usize {
-        (self.travel(a, b).ceil() as usize).clamp(1, MAX_SUBSTEPS)
+    /// The carried object's travel per substep allowed (m): as for an arm shape, half of the
+    /// object radius plus its own smallest half extent.
+    fn carried_travel(&self) -> f64 {
+        0.5 * (self.radius + self.radius.min(self.half_height))
+    }
+
+    /// Substeps the step from `a` to `b` needs so that no arm shape, nor the object `grip`
+    /// carries, travels more than its allowance within one.
+    fn substeps(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> usize {
+        (self.travel(a, b, grip).ceil() as usize).clamp(1, MAX_SUBSTEPS)
     }
 
     /// Records each new touching (shape's link, object, segment) of the last step at time

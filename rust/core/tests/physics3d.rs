@@ -96,11 +96,22 @@ fn no_link_travels_far_enough_in_a_substep_to_pass_an_object() {
     let mut engine = Spatial::new(&m.config, m.timing.robot());
     let mut all = actions(&mut task, 0..6, ActionKind::Push);
     all.extend(actions(&mut task, 0..6, ActionKind::Pick));
+    // A tall carried object (0.6 m) swings farther from the tool than the wrist's shapes
+    // reach: its own travel sets the substeps.
+    let tall = model("[scene]\nobject_height = 0.6\n");
+    let mut tall_engine = Spatial::new(&tall.config, tall.timing.robot());
+    let tall_picks = actions(&mut Task::new(tall.clone()), 0..3, ActionKind::Pick);
+    for r in tall_picks
+        .iter()
+        .map(|(scene, action, plan)| tall_engine.execute(scene, *action, plan).report.unwrap())
+    {
+        assert!(r.max_travel <= 1.0 + 1e-9, "{}", r.max_travel);
+    }
     for (scene, action, plan) in all {
         let e = engine.execute(&scene, action, &plan);
         let r = e.report.unwrap();
-        // No shape moved more than half of (object radius + its own smallest half extent)
-        // in a substep, so none can jump over an object.
+        // No shape (nor the carried object) moved more than half of (object radius + its own
+        // smallest half extent) in a substep, so none can jump over an object.
         assert!(r.max_travel <= 1.0 + 1e-9, "{action:?}: {}", r.max_travel);
         // Overlaps stay shallow: the deepest (about 1 cm) are a link descending onto an
         // object and pressing it into the table, which no solver can resolve against a
