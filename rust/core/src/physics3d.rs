@@ -338,14 +338,6 @@ impl Spatial {
         let shapes = self.robot.collision().shapes().to_vec();
         for (k, s) in shapes.iter().enumerate() {
             let builder = shape_collider(&s.geometry);
-            let thinnest = match s.geometry {
-                Geometry::Box { half } => half.iter().copied().fold(f64::INFINITY, f64::min),
-                Geometry::Cylinder {
-                    radius,
-                    half_length,
-                } => radius.min(half_length),
-                Geometry::Capsule { radius, .. } | Geometry::Sphere { radius } => radius,
-            };
             let (body, _) = w.insert(
                 RigidBodyBuilder::kinematic_position_based().can_sleep(false),
                 builder
@@ -363,7 +355,7 @@ impl Spatial {
                 body,
                 to_rapier: s.geometry.to_parry(),
                 bound: s.geometry.bounding_radius(),
-                max_travel: 0.5 * (self.radius + thinnest),
+                max_travel: allowance(self.radius, &s.geometry),
                 capsule: s.geometry.enclosing_capsule(),
             });
         }
@@ -748,8 +740,13 @@ impl Spatial {
     /// fraction of each one's allowance, the largest over them.
     fn travel(&self, a: &ArmPose, b: &ArmPose, grip: Option<Grip>) -> f64 {
         let carried = grip.map_or(0.0, |g| {
-            let bound = libm::hypot(self.radius, self.half_height);
-            shape_travel(&(a.tool * g.offset), &(b.tool * g.offset), bound) / self.carried_travel()
+            let shape = self.object_geometry();
+            let travel = shape_travel(
+                &(a.tool * g.offset),
+                &(b.tool * g.offset),
+                shape.bounding_radius(),
+            );
+            travel / allowance(self.radius, &shape)
         });
         self.shapes
             .iter()
@@ -758,10 +755,12 @@ impl Spatial {
             .fold(carried, f64::max)
     }
 
-    /// The carried object's travel per substep allowed (m): as for an arm shape, half of the
-    /// object radius plus its own smallest half extent.
-    fn carried_travel(&self) -> f64 {
-        0.5 * (self.radius + self.radius.min(self.half_height))
+    /// An object's shape, about its axis.
+    fn object_geometry(&self) -> Geometry {
+        Geometry::Cylinder {
+            radius: self.radius,
+            half_length: self.half_height,
+        }
     }
 
     /// Substeps the step from `a` to `b` needs so that no arm shape, nor the object `grip`
@@ -898,6 +897,20 @@ impl Spatial {
             .map(|b| speed_of(b, self.radius))
             .fold(0.0, f64::max)
     }
+}
+
+/// How far a moving `geometry` may travel in a substep (m): half of the object radius plus
+/// its own smallest half extent, so it cannot jump over an object.
+fn allowance(object_radius: f64, geometry: &Geometry) -> f64 {
+    let thinnest = match *geometry {
+        Geometry::Box { half } => half.iter().copied().fold(f64::INFINITY, f64::min),
+        Geometry::Cylinder {
+            radius,
+            half_length,
+        } => radius.min(half_length),
+        Geometry::Capsule { radius, .. } | Geometry::Sphere { radius } => radius,
+    };
+    0.5 * (object_radius + thinnest)
 }
 
 /// A collider for an arm shape, in its parry frame ([`Geometry::to_parry`]).
